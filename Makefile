@@ -1,0 +1,51 @@
+# Set-up and everyday commands. `make test` and `make demo` each build .venv from nothing.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+PIP_FLAGS := -c constraints.txt
+EXTRAS := dev,render,progress,docs
+
+.PHONY: install test test-all demo lint format bench docs clean
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --upgrade pip setuptools wheel $(PIP_FLAGS)
+	# torch first, from the pinned CPU build, so nothing resolves a CUDA build
+	$(BIN)/python -m pip install $(PIP_FLAGS) torch
+	$(BIN)/python -m pip install $(PIP_FLAGS) -e ".[$(EXTRAS)]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# The default selection: everything but the `expensive` tests (CI runs this).
+test: $(STAMP)
+	OMP_NUM_THREADS=2 $(BIN)/python -m pytest -m "not expensive" -q
+
+# Every test, the slow statistics and learning checks included.
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+demo: $(STAMP)
+	$(BIN)/python examples/demo.py
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+format: $(STAMP)
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+bench: $(STAMP)
+	mkdir -p benchmarks/results
+	$(BIN)/python benchmarks/env_speed.py --out benchmarks/results/env_speed.json
+	$(BIN)/python benchmarks/moment_matching.py --out benchmarks/results/moment_matching.json
+
+docs: $(STAMP)
+	$(BIN)/python docs/_scripts/gen_env_page.py
+	$(BIN)/mkdocs build --strict
+
+clean:
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""Shared numerics, warnings and type aliases of ``sb3_pilco``."""
