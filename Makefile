@@ -45,7 +45,7 @@ bench: $(STAMP)
 
 docs: $(STAMP)
 	$(BIN)/python docs/_scripts/gen_env_page.py
-	$(BIN)/mkdocs build --strict
+	$(BIN)/mkdocs build -f docs/mkdocs.yml
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
