@@ -2,6 +2,16 @@
 
 from pathlib import Path
 
+from sb3_pilco.pilco import PILCO, LinearPolicy, MlpPolicy, PILCOPolicy, RBFPolicy, StopTrainingOnFlightLength
+
 __version__ = (Path(__file__).parent / "version.txt").read_text().strip()
 
-__all__ = ["__version__"]
+__all__ = [
+    "PILCO",
+    "LinearPolicy",
+    "MlpPolicy",
+    "PILCOPolicy",
+    "RBFPolicy",
+    "StopTrainingOnFlightLength",
+    "__version__",
+]

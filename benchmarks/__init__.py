@@ -1,0 +1,1 @@
+"""Benchmark scripts; ``benchmarks.suite`` holds the helpers of ``heli_suite.py``."""

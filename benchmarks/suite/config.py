@@ -1,0 +1,204 @@
+"""Algorithms, their documented settings, and the specification of one benchmark run.
+
+The SAC and PPO settings come from `spec/sb3_contract.md`:
+
+* ``*-default``: the SB3 2.9.2 constructor defaults (§8.1), nothing changed.
+* ``sac-tuned``: the RL-Zoo "PyBullet anchor" of §8.3 / §9.3 (``learning_rate 7.3e-4``, ``buffer_size 3e5``,
+  ``batch_size 256``, ``gamma 0.98``, ``tau 0.02``, ``train_freq`` = ``gradient_steps`` = 8,
+  ``learning_starts`` 10k), with ``learning_starts`` capped at a tenth of the budget so tiny budgets
+  still learn.
+* ``ppo-tuned``: the Pendulum/PyBullet-style recipe of §9.3 (``VecNormalize`` on observations and rewards,
+  ``n_envs 8``, ``n_steps 512``, ``gamma 0.99``, ``gae_lambda 0.95``, ``use_sde`` with ``sde_sample_freq 4``
+  from the zoo's Pendulum entry).
+
+PILCO runs take the library's own defaults (the 2014 agent's settings live in `spec/pilco_math.md` §7) and
+only choose the policy class; extra constructor kwargs can be passed from the CLI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+#: Control period of the simulator (s); experience time = env steps × DT (spec heli_competition §4).
+DT_S = 0.1
+#: Length of a full competition episode: a "10-minute flight" (spec heli_competition §5).
+FLIGHT_STEPS = 6000
+#: The ten 2009 training MDPs (spec heli_competition §7.1).
+ALL_MDPS = tuple(range(10))
+#: Offset of the evaluation seeds, far from any training seed (training uses ``seed`` .. ``seed + n_envs``).
+EVAL_SEED_OFFSET = 1_000_000
+
+
+@dataclass(frozen=True)
+class AlgoSpec:
+    """One benchmarked algorithm variant.
+
+    :param name: the CLI name, e.g. ``"sac-tuned"``.
+    :param family: ``"weak"``, ``"sac"``, ``"ppo"`` or ``"pilco"``; selects the runner.
+    :param description: one line for the report.
+    :param kwargs: constructor kwargs beyond the defaults (JSON-serialisable).
+    :param n_envs: training envs (PPO may use several; SAC and PILCO use one).
+    :param normalize: wrap the training env in ``VecNormalize`` (obs and reward).
+    :param default_budget: env steps when the CLI gives none.
+    :param default_eval_every: env steps between learning-curve evaluations (PILCO: after each trial).
+    :param prior_knowledge: what the method is told about the problem (Table 2's last row).
+    """
+
+    name: str
+    family: str
+    description: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    n_envs: int = 1
+    normalize: bool = False
+    default_budget: int = 0
+    default_eval_every: int = 0
+    prior_knowledge: str = "None"
+
+
+ALGOS: dict[str, AlgoSpec] = {
+    spec.name: spec
+    for spec in (
+        AlgoSpec(
+            name="weak",
+            family="weak",
+            description="Competition weak baseline (fixed linear controller, spec heli_competition §9.1)",
+            prior_knowledge="Hand-designed controller",
+        ),
+        AlgoSpec(
+            name="pilco-linear",
+            family="pilco",
+            description="sb3_pilco PILCO, LinearPolicy, library defaults",
+            kwargs={"policy": "LinearPolicy"},
+            default_budget=30_000,
+        ),
+        AlgoSpec(
+            name="pilco-rbf",
+            family="pilco",
+            description="sb3_pilco PILCO, RBFPolicy, library defaults",
+            kwargs={"policy": "RBFPolicy"},
+            default_budget=30_000,
+        ),
+        AlgoSpec(
+            name="sac-default",
+            family="sac",
+            description="SB3 SAC, constructor defaults (sb3_contract §8.1)",
+            default_budget=100_000,
+            default_eval_every=5_000,
+        ),
+        AlgoSpec(
+            name="sac-tuned",
+            family="sac",
+            description="SB3 SAC, RL-Zoo PyBullet anchor (sb3_contract §8.3, §9.3)",
+            kwargs={
+                "learning_rate": 7.3e-4,
+                "buffer_size": 300_000,
+                "batch_size": 256,
+                "gamma": 0.98,
+                "tau": 0.02,
+                "train_freq": 8,
+                "gradient_steps": 8,
+                "learning_starts": 10_000,
+            },
+            default_budget=100_000,
+            default_eval_every=5_000,
+        ),
+        AlgoSpec(
+            name="ppo-default",
+            family="ppo",
+            description="SB3 PPO, constructor defaults, 1 env (sb3_contract §8.1)",
+            default_budget=500_000,
+            default_eval_every=25_000,
+        ),
+        AlgoSpec(
+            name="ppo-tuned",
+            family="ppo",
+            description="SB3 PPO, VecNormalize, 8 envs, n_steps 512, gSDE (sb3_contract §9.3)",
+            kwargs={
+                "n_steps": 512,
+                "gamma": 0.99,
+                "gae_lambda": 0.95,
+                "use_sde": True,
+                "sde_sample_freq": 4,
+            },
+            n_envs=8,
+            normalize=True,
+            default_budget=500_000,
+            default_eval_every=25_000,
+        ),
+    )
+}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one independent run needs; picklable, so it crosses process and Ray boundaries.
+
+    :param algo: a key of :data:`ALGOS`.
+    :param mdp: the 2009 training MDP (0..9).
+    :param seed: training seed (policy init and the training env's noise).
+    :param budget_steps: real env steps of training (0 for the weak baseline).
+    :param eval_every: env steps between learning-curve evaluations (SAC/PPO).
+    :param eval_episodes: flights of the final evaluation.
+    :param curve_episodes: flights per learning-curve checkpoint.
+    :param out_dir: the suite's output folder (string, so the spec stays JSON-friendly).
+    :param env_kwargs: extra ``gym.make`` kwargs, the same for training and evaluation.
+    :param extra_kwargs: algorithm constructor kwargs overriding the documented settings.
+    :param stop_on_success: stop training at the first full-length training flight (the report's protocol).
+    :param max_wall_s: stop training after this many seconds (0: no limit).
+    :param save_model: save the trained model next to the run JSON.
+    :param torch_threads: ``torch.set_num_threads`` in the worker.
+    :param vec_env: ``"auto"`` (HeliVecEnv for several PPO envs when it imports), ``"dummy"`` or ``"heli"``.
+    """
+
+    algo: str
+    mdp: int
+    seed: int
+    budget_steps: int
+    eval_every: int
+    eval_episodes: int
+    curve_episodes: int
+    out_dir: str
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    extra_kwargs: dict[str, Any] = field(default_factory=dict)
+    stop_on_success: bool = False
+    max_wall_s: float = 0.0
+    save_model: bool = False
+    torch_threads: int = 1
+    vec_env: str = "auto"
+
+    @property
+    def run_id(self) -> str:
+        """Stable name of the run, used for its JSON and model files."""
+        return f"{self.algo}_mdp{self.mdp}_seed{self.seed}"
+
+    @property
+    def algo_spec(self) -> AlgoSpec:
+        """The :class:`AlgoSpec` of :attr:`algo`."""
+        try:
+            return ALGOS[self.algo]
+        except KeyError as e:
+            raise ValueError(f"unknown algorithm {self.algo!r}; choose from {sorted(ALGOS)}") from e
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly copy of the fields."""
+        return dataclasses.asdict(self)
+
+
+def eval_seeds(seed: int, n_flights: int) -> list[int]:
+    """Seeds of the evaluation flights of a run trained with ``seed``; disjoint from every training seed.
+
+    The same seeds are used at every checkpoint (common random numbers make the curve less noisy).
+    """
+    return [EVAL_SEED_OFFSET + 1_000 * seed + i for i in range(n_flights)]
+
+
+def resolve_per_algo(values: dict[str, int], algo: str, fallback: int) -> int:
+    """Look ``algo`` up in a CLI ``KEY=VALUE`` mapping: exact name, then family, then ``fallback``."""
+    family = ALGOS[algo].family
+    if algo in values:
+        return values[algo]
+    if family in values:
+        return values[family]
+    return fallback

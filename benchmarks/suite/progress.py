@@ -1,0 +1,172 @@
+"""Training-progress bookkeeping shared by every learner: the SB3 callback that watches training episodes,
+detects the first full-length flight, and evaluates the policy at checkpoints.
+
+Training episodes are read from SB3's ``Monitor`` bookkeeping, either from the ``"episode"`` entry of the step
+``infos`` (SAC, PPO, anything behind ``Monitor``/``VecMonitor``) or, for learners that do not hand their
+``infos`` to the callback, by polling the ``Monitor`` wrappers directly (PILCO).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+from benchmarks.suite.config import DT_S
+from benchmarks.suite.evaluation import FlightStats
+
+#: Store every training episode up to this many; beyond it only "record" flights (a new longest) are kept.
+MAX_STORED_EPISODES = 1_000
+
+
+@dataclass
+class TrainingLog:
+    """What a run learns about its own training.
+
+    :param episodes: finished training episodes as ``{"episode", "env_steps", "wall_s", "length", "return"}``.
+    :param n_episodes: count of finished training episodes.
+    :param longest: longest training flight so far (steps).
+    :param first_success: the episode record of the first full-length flight, or ``None``.
+    :param curve: learning-curve checkpoints (evaluations with ``env_steps``, ``episodes``, ``wall_s``).
+    """
+
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    n_episodes: int = 0
+    longest: int = 0
+    first_success: dict[str, Any] | None = None
+    curve: list[dict[str, Any]] = field(default_factory=list)
+
+    def add_episode(self, length: int, ret: float, env_steps: int, wall_s: float, success_steps: int) -> None:
+        """Record one finished training episode; mark it if it is the first full-length flight."""
+        self.n_episodes += 1
+        record = {
+            "episode": self.n_episodes,
+            "env_steps": int(env_steps),
+            "experience_s": float(env_steps * DT_S),
+            "wall_s": float(wall_s),
+            "length": int(length),
+            "return": float(ret),
+        }
+        is_record = length > self.longest
+        self.longest = max(self.longest, int(length))
+        if len(self.episodes) < MAX_STORED_EPISODES or is_record:
+            self.episodes.append(record)
+        if self.first_success is None and length >= success_steps:
+            self.first_success = record
+
+    def add_checkpoint(self, stats: FlightStats, env_steps: int, wall_s: float, trial: int | None) -> None:
+        """Record one learning-curve evaluation."""
+        point = stats.to_dict()
+        point.update(
+            env_steps=int(env_steps),
+            experience_s=float(env_steps * DT_S),
+            episodes=self.n_episodes,
+            wall_s=float(wall_s),
+        )
+        if trial is not None:
+            point["trial"] = int(trial)
+        self.curve.append(point)
+
+
+class SuiteCallback(BaseCallback):
+    """Watches training episodes, evaluates every ``eval_every`` env steps, stops on success or timeout.
+
+    :param evaluate: evaluates the current policy: ``() -> FlightStats`` (fresh envs, eval seeds).
+    :param success_steps: length of a full flight (6000).
+    :param eval_every: env steps between checkpoints; ``0`` evaluates once per policy update instead
+        (PILCO: one checkpoint per trial, taken at the start of the next trial).
+    :param monitors: ``Monitor`` wrappers to poll; ``None`` reads the ``"episode"`` entries of ``infos``.
+    :param stop_on_success: end training at the first full-length training flight.
+    :param max_wall_s: end training after this many seconds (``0``: never).
+    """
+
+    def __init__(
+        self,
+        evaluate: Callable[[], FlightStats],
+        success_steps: int,
+        eval_every: int,
+        monitors: Sequence[Any] | None = None,
+        stop_on_success: bool = False,
+        max_wall_s: float = 0.0,
+    ) -> None:
+        super().__init__(verbose=0)
+        self.evaluate = evaluate
+        self.success_steps = success_steps
+        self.eval_every = eval_every
+        self.monitors = list(monitors) if monitors is not None else None
+        self.stop_on_success = stop_on_success
+        self.max_wall_s = max_wall_s
+        self.log = TrainingLog()
+        self._t0 = 0.0
+        self.eval_s = 0.0
+        self._next_eval = 0
+        self._seen = [0] * len(self.monitors) if self.monitors is not None else []
+        self._evaluated_updates = -1
+        self.stopped_because: str | None = None
+
+    # --- SB3 hooks -------------------------------------------------------------------------------
+    def _on_training_start(self) -> None:
+        self._t0 = time.perf_counter()
+        self.checkpoint()
+        self._next_eval = self.eval_every
+
+    def _on_step(self) -> bool:
+        self._collect_episodes()
+        if self.eval_every > 0 and self.num_timesteps >= self._next_eval:
+            self.checkpoint()
+            while self._next_eval <= self.num_timesteps:
+                self._next_eval += self.eval_every
+        return self._keep_going()
+
+    def _on_rollout_start(self) -> None:
+        if self.eval_every == 0:
+            updates = int(getattr(self.model, "_n_updates", 0))
+            if updates > 0 and updates != self._evaluated_updates:
+                self._evaluated_updates = updates
+                self.checkpoint(trial=self.log.n_episodes)
+
+    def _on_rollout_end(self) -> None:
+        self._collect_episodes()
+
+    # --- helpers ---------------------------------------------------------------------------------
+    def wall_total(self) -> float:
+        """Seconds since training started, evaluations included."""
+        return time.perf_counter() - self._t0
+
+    def elapsed(self) -> float:
+        """Training seconds since training started, the time spent in checkpoint evaluations left out."""
+        return self.wall_total() - self.eval_s
+
+    def checkpoint(self, trial: int | None = None) -> None:
+        """Evaluate the current policy and append the result to the learning curve."""
+        start = time.perf_counter()
+        stats = self.evaluate()
+        self.eval_s += time.perf_counter() - start
+        self.log.add_checkpoint(stats, self.num_timesteps, self.elapsed(), trial)
+
+    def _collect_episodes(self) -> None:
+        for length, ret in self._new_episodes():
+            self.log.add_episode(length, ret, self.num_timesteps, self.elapsed(), self.success_steps)
+
+    def _new_episodes(self) -> list[tuple[int, float]]:
+        if self.monitors is None:
+            infos = self.locals.get("infos") or []
+            return [(int(i["episode"]["l"]), float(i["episode"]["r"])) for i in infos if "episode" in i]
+        found: list[tuple[int, float]] = []
+        for k, monitor in enumerate(self.monitors):
+            lengths, rewards = monitor.get_episode_lengths(), monitor.get_episode_rewards()
+            found.extend((int(lengths[j]), float(rewards[j])) for j in range(self._seen[k], len(lengths)))
+            self._seen[k] = len(lengths)
+        return found
+
+    def _keep_going(self) -> bool:
+        if self.stop_on_success and self.log.first_success is not None:
+            self.stopped_because = "success"
+            return False
+        if self.max_wall_s > 0 and self.wall_total() > self.max_wall_s:
+            self.stopped_because = "max_wall_s"
+            return False
+        return True

@@ -1,0 +1,162 @@
+"""The summary JSON: one compact row per run, aggregates per algorithm, the weak-baseline reference per MDP,
+and the data-efficiency ratio (env steps to the first full flight, PILCO vs the best of SAC and PPO)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import statistics
+from collections import defaultdict
+from collections.abc import Sequence
+from typing import Any
+
+from benchmarks.suite.config import DT_S
+from benchmarks.suite.records import SUMMARY_SCHEMA
+
+_EVAL_KEYS = (
+    "return_mean",
+    "return_std",
+    "length_mean",
+    "length_std",
+    "flight_time_mean_s",
+    "survival",
+    "env_steps",
+    "n_flights",
+)
+RL_FAMILIES = ("sac", "ppo")
+
+
+def _eval_view(point: dict[str, Any] | None) -> dict[str, Any] | None:
+    if point is None:
+        return None
+    return {k: point[k] for k in _EVAL_KEYS if k in point}
+
+
+def compact_run(record: dict[str, Any]) -> dict[str, Any]:
+    """The summary row of one run record."""
+    first = record.get("first_success")
+    return {
+        "run_id": record["run_id"],
+        "algo": record["algo"],
+        "family": record["family"],
+        "mdp": record["mdp"],
+        "seed": record["seed"],
+        "status": record["status"],
+        "error": (record.get("error") or "").strip().splitlines()[-1:] or None,
+        "budget_steps": record["budget_steps"],
+        "total": record.get("total"),
+        "stopped_because": record.get("stopped_because"),
+        "first_success": None
+        if first is None
+        else {
+            "episodes": first["episode"],
+            "env_steps": first["env_steps"],
+            "experience_s": first["env_steps"] * DT_S,
+            "wall_s": first["wall_s"],
+        },
+        "longest_training_flight": record.get("longest_training_flight"),
+        "best_eval": _eval_view(record.get("best_eval")),
+        "final_eval": _eval_view(record.get("final_eval")),
+        "model_path": record.get("model_path"),
+    }
+
+
+def _stats(values: Sequence[float]) -> dict[str, float] | None:
+    if not values:
+        return None
+    return {
+        "median": float(statistics.median(values)),
+        "min": float(min(values)),
+        "max": float(max(values)),
+        "n": len(values),
+    }
+
+
+def group_stats(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Aggregates of the rows of one algorithm (successful-run statistics only over runs that succeeded)."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    succ = [r for r in ok if r["first_success"] is not None]
+    best = [r["best_eval"]["return_mean"] for r in ok if r["best_eval"]]
+    final = [r["final_eval"]["return_mean"] for r in ok if r["final_eval"]]
+    return {
+        "n_runs": len(rows),
+        "n_ok": len(ok),
+        "mdps": sorted({r["mdp"] for r in rows}),
+        "budget_steps": sorted({r["budget_steps"] for r in rows}),
+        "n_success": len(succ),
+        "success_mdps": sorted({r["mdp"] for r in succ}),
+        "trials_to_success": _stats([r["first_success"]["episodes"] for r in succ]),
+        "steps_to_success": _stats([r["first_success"]["env_steps"] for r in succ]),
+        "wall_to_success_s": _stats([r["first_success"]["wall_s"] for r in succ]),
+        "best_return": _stats(best),
+        "final_return": _stats(final),
+        "final_survival": _stats([r["final_eval"]["survival"] for r in ok if r["final_eval"]]),
+    }
+
+
+def _steps_to_success(rows: Sequence[dict[str, Any]], mdps: set[int] | None) -> list[int]:
+    return [
+        r["first_success"]["env_steps"]
+        for r in rows
+        if r["first_success"] is not None and (mdps is None or r["mdp"] in mdps)
+    ]
+
+
+def data_efficiency_ratio(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Env steps to the first full-length flight: the best SAC/PPO run over PILCO's median.
+
+    Compared on the MDPs both sides ran. When no SAC/PPO run flew a full flight, the ratio is a lower bound
+    (their largest budget over PILCO's median); when PILCO never did, there is no ratio.
+    """
+    pilco = [r for r in rows if r["family"] == "pilco" and r["status"] == "ok"]
+    rl = [r for r in rows if r["family"] in RL_FAMILIES and r["status"] == "ok"]
+    common = {r["mdp"] for r in pilco} & {r["mdp"] for r in rl}
+    result: dict[str, Any] = {
+        "mdps": sorted(common),
+        "pilco_median_steps": None,
+        "rl_best_steps": None,
+        "rl_best_algo": None,
+        "ratio": None,
+        "kind": None,
+    }
+    if not common:
+        result["kind"] = "not run"
+        return result
+    pilco_steps = _steps_to_success(pilco, common)
+    if not pilco_steps:
+        result["kind"] = "PILCO flew no full flight"
+        return result
+    median = float(statistics.median(pilco_steps))
+    result["pilco_median_steps"] = median
+    rl_hits = [
+        (r["first_success"]["env_steps"], r["algo"])
+        for r in rl
+        if r["first_success"] is not None and r["mdp"] in common
+    ]
+    if rl_hits:
+        steps, algo = min(rl_hits)
+        result.update(rl_best_steps=steps, rl_best_algo=algo, ratio=steps / median, kind="exact")
+    else:
+        budget = max(r["total"]["env_steps"] for r in rl if r["mdp"] in common)
+        result.update(rl_best_steps=None, ratio=budget / median, kind="lower bound", rl_largest_budget=budget)
+    return result
+
+
+def build_summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Summary JSON (schema ``heli_suite/summary/v1``) from the run records."""
+    rows = [compact_run(r) for r in records]
+    by_algo: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for row in rows:
+        by_algo[row["algo"]].append(row)
+    weak = {str(r["mdp"]): r["final_eval"] for r in rows if r["family"] == "weak" and r["final_eval"]}
+    first = records[0] if records else {}
+    return {
+        "schema": SUMMARY_SCHEMA,
+        "generated_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "machine": first.get("machine"),
+        "versions": first.get("versions"),
+        "git": first.get("git"),
+        "runs": rows,
+        "algos": {algo: group_stats(group) for algo, group in sorted(by_algo.items())},
+        "weak_baseline": weak,
+        "data_efficiency": data_efficiency_ratio(rows),
+    }

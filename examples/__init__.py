@@ -1,0 +1,1 @@
+"""Example scripts and small reproductions that accompany the documentation."""

@@ -1,0 +1,62 @@
+"""``heli_gym``: the RL-Competition 2009/2013/2014 helicopter hovering simulator as a Gymnasium env.
+
+Importing the package registers ``HeliCompetition-v0`` (entry point
+``heli_gym.envs.heli_competition:HeliCompetitionEnv``, ``max_episode_steps=6000``); the import is light (no
+numba compilation, no pygame). Two ways to make the env::
+
+    import gymnasium as gym
+    import heli_gym  # noqa: F401  (or: gym.register_envs(heli_gym))
+
+    env = gym.make("HeliCompetition-v0", mdp=3)
+    env = gym.make("heli_gym:HeliCompetition-v0")  # imports heli_gym itself
+
+Public API: :class:`~heli_gym.envs.heli_competition.HeliCompetitionEnv`,
+:func:`~heli_gym.baselines.weak_baseline`, :class:`~heli_gym.vector.HeliVecEnv` (an SB3 ``VecEnv`` running
+``B`` helicopters on the batched core), the pure core :func:`~heli_gym.dynamics.step.control_step`, and the
+tasks of :mod:`heli_gym.tasks`. They are loaded lazily on first attribute access.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from gymnasium.envs.registration import register, registry
+
+__all__ = [
+    "OBSERVATION_LAYOUT",
+    "HeliCompetitionEnv",
+    "HeliParams",
+    "HeliState",
+    "HeliVecEnv",
+    "StateLayout",
+    "control_step",
+    "weak_baseline",
+]
+
+ENV_ID = "HeliCompetition-v0"
+
+if ENV_ID not in registry:
+    register(
+        id=ENV_ID,
+        entry_point="heli_gym.envs.heli_competition:HeliCompetitionEnv",
+        max_episode_steps=6000,
+    )
+
+_LAZY = {
+    "HeliCompetitionEnv": "heli_gym.envs.heli_competition",
+    "weak_baseline": "heli_gym.baselines",
+    "HeliVecEnv": "heli_gym.vector",
+    "control_step": "heli_gym.dynamics.step",
+    "HeliParams": "heli_gym.dynamics.params",
+    "HeliState": "heli_gym.dynamics.state",
+    "StateLayout": "heli_gym.dynamics.state",
+    "OBSERVATION_LAYOUT": "heli_gym.dynamics.state",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Load the public names lazily, keeping ``import heli_gym`` cheap."""
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'heli_gym' has no attribute {name!r}")

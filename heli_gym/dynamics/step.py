@@ -1,0 +1,378 @@
+"""One control step over a leading batch axis of ``B`` helicopters (``heli_competition.md`` §4.3).
+
+The physics is a function of (state, action, pre-drawn ε, wind,
+:class:`~heli_gym.dynamics.params.HeliParams`): the numpy and the Java noise sources share it (STYLE.md
+guideline 12). Two entry points:
+
+* :func:`control_step`, the pure function: it copies the state and returns a :class:`StepResult`;
+* :func:`step_kernel`, the numba kernel behind it, which updates the state arrays in place and writes every
+  per-step output into one ``(B, OUT_SIZE)`` array. The env (``B = 1``) and the vector env (``B > 1``) call it
+  directly, so every path runs the same compiled code and agrees bit for bit.
+
+Row layout of the kernel output (columns): ``OUT_OBS`` observation (12), ``OUT_REWARD`` reward (1),
+``OUT_TERMS`` the five reward terms of :data:`heli_gym.tasks.reward.REWARD_TERMS`, ``OUT_WIND`` wind
+(north, east) at the last sub-step (2), ``OUT_STATE`` a copy of the post-step state row (19, see
+:data:`heli_gym.dynamics.state.STATE_FIELDS`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from heli_gym.dynamics import params as prm
+from heli_gym.dynamics.params import DEFAULT_PARAMS, HeliParams, params_vector
+from heli_gym.dynamics.quaternion import (
+    quat_from_rotation_vector,
+    quat_mult,
+    rotate_body_to_world,
+    rotate_world_to_body,
+)
+from heli_gym.dynamics.state import S_NOISE, S_POS, S_QUAT, S_RATE, S_VEL, STATE_SIZE, HeliState
+from heli_gym.dynamics.wind import wind_at
+from heli_gym.tasks.reward import crash_penalty, quadratic_reward
+
+__all__ = [
+    "OUT_OBS",
+    "OUT_REWARD",
+    "OUT_SIZE",
+    "OUT_STATE",
+    "OUT_TERMS",
+    "OUT_WIND",
+    "StepResult",
+    "control_step",
+    "step_kernel",
+]
+
+OUT_OBS = 0
+OUT_REWARD = 12
+OUT_TERMS = 13
+OUT_WIND = 18
+OUT_STATE = 20
+OUT_SIZE = OUT_STATE + STATE_SIZE
+
+
+@njit(cache=True)
+def _clamp(value: float) -> float:
+    """Clamp to [−1, 1] as the source does: ``if a > 1: a = 1; if a < −1: a = −1`` (§3)."""
+    if value > 1.0:
+        return 1.0
+    if value < -1.0:
+        return -1.0
+    return value
+
+
+@njit(cache=True)
+def _clip(value: float, bound: float) -> float:
+    """Clamp an observation entry to ±bound (§2.2 ``enforceObservationConstraints``)."""
+    if value > bound:
+        return bound
+    if value < -bound:
+        return -bound
+    return value
+
+
+@njit(cache=True)
+def _crash_test(
+    vel: tuple[float, float, float],
+    pos: tuple[float, float, float],
+    rates: tuple[float, float, float],
+    qw: float,
+    p: np.ndarray,
+    check_altitude: bool,
+) -> bool:
+    """Crash conditions of one sub-step (§4.3 step 3.8).
+
+    [SRC] §4.3/§12.6: the source tests |E| twice and never |D|; that bug is the competition behaviour.
+    ``check_altitude`` adds the missing |D| test (Koppejan-style limits). Velocities are tested in the world
+    frame, rates in the body frame.
+    """
+    max_pos = p[prm.PRM_MAX_POS]
+    max_vel = p[prm.PRM_MAX_VEL]
+    max_rate = p[prm.PRM_MAX_RATE]
+    crashed = abs(pos[0]) > max_pos or abs(pos[1]) > max_pos or abs(pos[1]) > max_pos
+    if check_altitude:
+        crashed = crashed or abs(pos[2]) > max_pos
+    crashed = crashed or abs(vel[0]) > max_vel or abs(vel[1]) > max_vel or abs(vel[2]) > max_vel
+    crashed = crashed or abs(rates[0]) > max_rate or abs(rates[1]) > max_rate or abs(rates[2]) > max_rate
+    return crashed or abs(qw) < p[prm.PRM_MIN_QW]
+
+
+@njit(cache=True)
+def _update_noise(values: np.ndarray, b: int, eps: np.ndarray, p: np.ndarray) -> None:
+    """AR(1) disturbance update, once per control step (§4.3 step 2).
+
+    ``noise_i ← 0.8·noise_i + (0.3999999999999999·ε_i)·σ_i``: Java folds (1 − 0.8)·2.0 to that double and
+    multiplies in this order [SRC, JAR].
+    """
+    memory = p[prm.PRM_NOISE_MEMORY]
+    gain = p[prm.PRM_NOISE_GAIN]
+    for i in range(6):
+        values[b, S_NOISE + i] = (
+            memory * values[b, S_NOISE + i] + (gain * eps[b, i]) * p[prm.PRM_NOISE_STD + i]
+        )
+
+
+@njit(cache=True)
+def _step_row(
+    values: np.ndarray,
+    n: np.ndarray,
+    crashed: np.ndarray,
+    action: np.ndarray,
+    eps: np.ndarray,
+    wind_kind: np.ndarray,
+    wind_coef: np.ndarray,
+    p: np.ndarray,
+    b: int,
+    max_steps: int,
+    check_altitude: bool,
+    clip_obs: bool,
+    out: np.ndarray,
+) -> None:
+    """One control step of helicopter ``b`` (§4.3), in place; see :func:`step_kernel`."""
+    dt = p[prm.PRM_DT]
+    # §4.3 step 1: clamp the action to [-1, 1]^4 (nothing is rejected or rescaled).
+    a0 = _clamp(action[b, 0])
+    a1 = _clamp(action[b, 1])
+    a2 = _clamp(action[b, 2])
+    a3 = _clamp(action[b, 3])
+    # §4.3 step 2: AR(1) noise, updated once and held over the 10 sub-steps.
+    _update_noise(values, b, eps, p)
+    n0 = values[b, S_NOISE + 0]
+    n1 = values[b, S_NOISE + 1]
+    n2 = values[b, S_NOISE + 2]
+    n3 = values[b, S_NOISE + 3]
+    n4 = values[b, S_NOISE + 4]
+    n5 = values[b, S_NOISE + 5]
+    vel = (values[b, S_VEL], values[b, S_VEL + 1], values[b, S_VEL + 2])
+    pos = (values[b, S_POS], values[b, S_POS + 1], values[b, S_POS + 2])
+    rp, rq, rr = values[b, S_RATE], values[b, S_RATE + 1], values[b, S_RATE + 2]
+    quat = (values[b, S_QUAT], values[b, S_QUAT + 1], values[b, S_QUAT + 2], values[b, S_QUAT + 3])
+    crash = crashed[b]
+    step_index = n[b]
+    wind_ns = 0.0
+    wind_ew = 0.0
+    # §4.3 step 3: 10 Euler sub-steps of dt = 0.01 s, in the exact order of the source.
+    for k in range(int(p[prm.PRM_SUBSTEPS])):
+        # 3.1: wind at the truncated time of this sub-step (§4.4).
+        wind_ns, wind_ew = wind_at(wind_kind[b], wind_coef[b], step_index, k)
+        # 3.2: position from the old velocity.
+        pos = (pos[0] + dt * vel[0], pos[1] + dt * vel[1], pos[2] + dt * vel[2])
+        # 3.3: body velocity and body wind.
+        uvw = rotate_world_to_body(quat, vel)
+        wind_body = rotate_world_to_body(quat, (wind_ns, wind_ew, 0.0))
+        # 3.4: body specific force; wind enters only the horizontal drag, none on w.
+        f_u = -p[prm.PRM_DRAG_U] * (uvw[0] + wind_body[0]) + n0
+        f_v = -p[prm.PRM_DRAG_V] * (uvw[1] + wind_body[1]) + p[prm.PRM_TAIL_SIDE] + n1
+        f_w = -p[prm.PRM_DRAG_W] * uvw[2] + p[prm.PRM_GAIN_W] * a3 + n2
+        # 3.5: world acceleration plus gravity on the down axis.
+        acc = rotate_body_to_world(quat, (f_u, f_v, f_w))
+        vel = (
+            vel[0] + dt * (acc[0] + 0.0),
+            vel[1] + dt * (acc[1] + 0.0),
+            vel[2] + dt * (acc[2] + p[prm.PRM_GRAVITY]),
+        )
+        # 3.6: attitude from the old rates, right-multiplied body increment; never renormalised (§2.1).
+        quat = quat_mult(quat, quat_from_rotation_vector((rp * dt, rq * dt, rr * dt)))
+        # 3.7: angular accelerations, then the rates.
+        dp = -p[prm.PRM_DRAG_P] * rp + p[prm.PRM_GAIN_P] * a0 + n3
+        dq = -p[prm.PRM_DRAG_Q] * rq + p[prm.PRM_GAIN_Q] * a1 + n4
+        dr = -p[prm.PRM_DRAG_R] * rr + p[prm.PRM_GAIN_R] * a2 + n5
+        rp = rp + dt * dp
+        rq = rq + dt * dq
+        rr = rr + dt * dr
+        # 3.8: sticky crash test inside every sub-step; integration goes on to the end of the 10 sub-steps.
+        crash = _crash_test(vel, pos, (rp, rq, rr), quat[3], p, check_altitude) or crash
+    # §4.3 step 4: count the step; the episode ends at N_MAX (Helicopter.env_step).
+    step_index += 1
+    n[b] = step_index
+    crashed[b] = crash
+    terminal = crash or step_index >= max_steps
+    # §4.3 step 5 / §6: reward on the unclipped world state; terminal steps pay -P·(N_MAX - n).
+    if terminal:
+        penalty = crash_penalty(step_index, max_steps, p[prm.PRM_PENALTY])
+        out[b, OUT_REWARD] = penalty
+        for i in range(4):
+            out[b, OUT_TERMS + i] = 0.0
+        out[b, OUT_TERMS + 4] = penalty
+    else:
+        terms = quadratic_reward(vel, pos, (rp, rq, rr), quat)
+        out[b, OUT_REWARD] = terms[0]
+        for i in range(4):
+            out[b, OUT_TERMS + i] = terms[i + 1]
+        out[b, OUT_TERMS + 4] = 0.0
+    # §2.2: observation = body velocity, body position error, rates, quaternion vector part; clipped.
+    body_vel = rotate_world_to_body(quat, vel)
+    body_pos = rotate_world_to_body(quat, pos)
+    obs = (body_vel[0], body_vel[1], body_vel[2], body_pos[0], body_pos[1], body_pos[2], rp, rq, rr)
+    for i in range(9):
+        out[b, OUT_OBS + i] = obs[i]
+    for i in range(3):
+        out[b, OUT_OBS + 9 + i] = quat[i]
+    if clip_obs:
+        for i in range(12):
+            bound = p[prm.PRM_MAX_VEL + i // 3] if i < 9 else p[prm.PRM_MAX_QUAT]
+            out[b, OUT_OBS + i] = _clip(out[b, OUT_OBS + i], bound)
+    out[b, OUT_WIND] = wind_ns
+    out[b, OUT_WIND + 1] = wind_ew
+    # Write the state back, and a copy of it into the output row.
+    for i in range(3):
+        values[b, S_VEL + i] = vel[i]
+        values[b, S_POS + i] = pos[i]
+    values[b, S_RATE] = rp
+    values[b, S_RATE + 1] = rq
+    values[b, S_RATE + 2] = rr
+    for i in range(4):
+        values[b, S_QUAT + i] = quat[i]
+    for i in range(STATE_SIZE):
+        out[b, OUT_STATE + i] = values[b, i]
+
+
+@njit(cache=True)
+def _first_bad_row(action: np.ndarray) -> int:
+    """Index of the first row of ``action`` with a NaN or infinite entry, or −1."""
+    for b in range(action.shape[0]):
+        for j in range(action.shape[1]):
+            if not np.isfinite(action[b, j]):
+                return b
+    return -1
+
+
+@njit(cache=True)
+def step_kernel(
+    values: np.ndarray,
+    n: np.ndarray,
+    crashed: np.ndarray,
+    action: np.ndarray,
+    eps: np.ndarray,
+    wind_kind: np.ndarray,
+    wind_coef: np.ndarray,
+    p: np.ndarray,
+    max_steps: int,
+    check_altitude: bool,
+    clip_obs: bool,
+    out: np.ndarray,
+) -> int:
+    """Advance ``B`` helicopters by one control step (§4.3), in place.
+
+    Nothing is changed if an action entry is NaN or infinite: the kernel then returns the index of the first
+    such row (the caller raises). Otherwise every row is stepped and −1 is returned.
+
+    :param values: ``(B, 19)`` float64 state (:class:`~heli_gym.dynamics.state.HeliState` ``.values``),
+        updated.
+    :param n: ``(B,)`` int64 steps taken, incremented.
+    :param crashed: ``(B,)`` bool sticky crash flags, updated.
+    :param action: ``(B, 4)`` float64 actions (aileron, elevator, rudder, collective); clamped to [−1, 1]
+        internally, the array itself is not modified.
+    :param eps: ``(B, 6)`` float64 standard-normal draws of this step (zeros for noise off).
+    :param wind_kind: ``(B,)`` int64 wind kind codes (:data:`heli_gym.dynamics.wind.WIND_KINDS`).
+    :param wind_coef: ``(B, 2, 4)`` float64 wind coefficients ``(A, Ω, Φ, C)`` per axis.
+    :param p: the packed parameter vector of :func:`~heli_gym.dynamics.params.params_vector`.
+    :param max_steps: episode length N_MAX (6000).
+    :param check_altitude: also crash on |D| > 20 (off in the competition).
+    :param clip_obs: clip the observation (on in the competition).
+    :param out: ``(B, OUT_SIZE)`` float64, written: observation, reward, terms, wind, state copy.
+    :return: −1, or the first row whose action is not finite.
+    """
+    bad = _first_bad_row(action)
+    if bad >= 0:
+        return bad
+    for b in range(values.shape[0]):
+        _step_row(
+            values,
+            n,
+            crashed,
+            action,
+            eps,
+            wind_kind,
+            wind_coef,
+            p,
+            b,
+            max_steps,
+            check_altitude,
+            clip_obs,
+            out,
+        )
+    return -1
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Outputs of :func:`control_step` for ``B`` helicopters.
+
+    :param state: the post-step state (a new object).
+    :param observation: ``(B, 12)`` observations (§2.2).
+    :param reward: ``(B,)`` rewards (§6).
+    :param terminated: ``(B,)`` crashed (sticky within the episode).
+    :param truncated: ``(B,)`` reached ``max_steps`` without a crash.
+    :param reward_terms: ``(B, 5)`` terms named by :data:`heli_gym.tasks.reward.REWARD_TERMS`.
+    :param wind: ``(B, 2)`` wind (north, east) at the last sub-step [m/s].
+    """
+
+    state: HeliState
+    observation: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    reward_terms: np.ndarray
+    wind: np.ndarray
+
+
+def _as_batch(array: np.ndarray, width: int, batch: int, name: str) -> np.ndarray:
+    """``array`` as a C-contiguous float64 ``(batch, width)`` array, or a ValueError."""
+    out = np.ascontiguousarray(array, dtype=np.float64)
+    if out.shape != (batch, width):
+        raise ValueError(f"{name} must have shape ({batch}, {width}), got {out.shape}")
+    return out
+
+
+def control_step(
+    state: HeliState,
+    action: np.ndarray,
+    eps: np.ndarray,
+    wind_kind: np.ndarray,
+    wind_coef: np.ndarray,
+    params: HeliParams = DEFAULT_PARAMS,
+    *,
+    max_steps: int = 6000,
+    check_altitude: bool = False,
+    clip_obs: bool = True,
+) -> StepResult:
+    """The pure batched control step of §4.3: the input state is not modified.
+
+    :param state: ``B`` helicopters.
+    :param action: ``(B, 4)`` actions, clamped to [−1, 1] internally.
+    :param eps: ``(B, 6)`` standard-normal draws (zeros for noise off).
+    :param wind_kind: ``(B,)`` wind kind codes.
+    :param wind_coef: ``(B, 2, 4)`` wind coefficients (:attr:`heli_gym.dynamics.wind.WindModel.coefficients`).
+    :param params: model constants.
+    :param max_steps: episode length N_MAX.
+    :param check_altitude: also crash on |D| > max_pos.
+    :param clip_obs: clip the observation.
+    :return: the new state and the step's outputs.
+    :raises ValueError: for wrong shapes or a non-finite action.
+    """
+    batch = state.batch_size
+    new = state.copy()
+    act = _as_batch(action, 4, batch, "action")
+    noise = _as_batch(eps, 6, batch, "eps")
+    kinds = np.ascontiguousarray(wind_kind, dtype=np.int64).reshape(batch)
+    coef = np.ascontiguousarray(wind_coef, dtype=np.float64).reshape(batch, 2, 4)
+    out = np.empty((batch, OUT_SIZE), dtype=np.float64)
+    bad = step_kernel(
+        new.values, new.n, new.crashed, act, noise, kinds, coef, params_vector(params),
+        int(max_steps), bool(check_altitude), bool(clip_obs), out,
+    )  # fmt: skip
+    if bad >= 0:
+        raise ValueError(f"action row {bad} contains NaN or inf: {act[bad]}")
+    return StepResult(
+        state=new,
+        observation=out[:, OUT_OBS : OUT_OBS + 12].copy(),
+        reward=out[:, OUT_REWARD].copy(),
+        terminated=new.crashed.copy(),
+        truncated=(new.n >= max_steps) & ~new.crashed,
+        reward_terms=out[:, OUT_TERMS : OUT_TERMS + 5].copy(),
+        wind=out[:, OUT_WIND : OUT_WIND + 2].copy(),
+    )

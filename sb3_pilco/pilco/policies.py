@@ -1,0 +1,244 @@
+"""Policies of :class:`~sb3_pilco.pilco.PILCO`: a PILCO controller behind SB3's ``BasePolicy``.
+
+A PILCO policy is deterministic: ``u = σ(π̃(x))`` with ``π̃`` a linear map (``control/conlin.m``) or an RBF
+network, i.e. the mean of a GP (``control/congp.m``), and ``σ`` the trapezoid sine squash
+``σ(z) = e·(9 sin z + sin 3z)/8`` (``util/gSat.m``, report eq. 24) that maps the unsquashed output to the
+action bounds (``spec/pilco_math.md`` §3(ii)-§3(iv), §3(vi)).
+
+Two views of the same function:
+
+* :meth:`PILCOPolicy.forward` / :meth:`PILCOPolicy._predict`: the action at a point, used to fly the real env
+  (``base/rollout.m`` evaluates the policy with a zero input covariance).
+* :meth:`PILCOPolicy.moments`: the moment-matched action for a Gaussian policy input, used in planning.
+
+The squash goes straight to ``[low, high]`` of the action space (``squash_output=False``): SB3's ``predict``
+then only clips (a no-op), and the actions of planning and of the real env are in the same units, which are
+the units the dynamics GP is trained on. This is the alternative to ``squash_output=True`` allowed by
+``spec/sb3_contract.md`` §1.8, chosen so that ``moments()`` and ``_predict`` cannot disagree.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_pilco.common.numerics import DTYPE
+from sb3_pilco.moment_matching.types import GaussianMoments
+
+__all__ = ["LinearPolicy", "MlpPolicy", "PILCOPolicy", "RBFPolicy"]
+
+
+def torch_dtype(dtype: np.dtype | type | None) -> torch.dtype:
+    """The torch dtype matching a numpy dtype (``float32`` → ``torch.float32``)."""
+    return torch.from_numpy(np.zeros(0, dtype=dtype)).dtype
+
+
+def _trig_augment(state: torch.Tensor, angle_indices: Sequence[int]) -> torch.Tensor:
+    """Append ``[sin θ_i, cos θ_i]`` (interleaved, sin first, as ``util/gTrig.m``) for each angle index.
+
+    :param state: ``(..., D)`` state.
+    :return: ``(..., D + 2·len(angle_indices))``.
+    """
+    if not angle_indices:
+        return state
+    angles = state[..., list(angle_indices)]
+    trig = torch.stack((torch.sin(angles), torch.cos(angles)), dim=-1).flatten(-2)
+    return torch.cat((state, trig), dim=-1)
+
+
+class PILCOPolicy(BasePolicy):
+    """A squashed PILCO controller as an SB3 policy (deterministic; no exploration noise).
+
+    :param observation_space: a 1-D, float ``Box`` (the state, ``D`` entries).
+    :param action_space: a bounded ``Box`` (``U`` entries); the squash maps to its bounds.
+    :param controller: ``"rbf"`` (the report's nonlinear policy, eq. 32) or ``"linear"`` (``u = σ(Wx + b)``).
+    :param controller_kwargs: passed to the controller constructor: for ``"linear"`` ``init_std`` (default
+        0.01, i.e. ``W ~ 0.01·N(0, 1)``, ``b = 0``, as pmediano/helicopterRL); for ``"rbf"`` ``n_basis``
+        (default 100, as pmediano/helicopterRL's commented-out RBF), ``init_mean`` ``(D',)`` and ``init_cov``
+        ``(D', D')`` (centres are drawn from ``N(init_mean, init_cov)``; PILCO resets them from the estimated
+        start distribution before the first policy optimisation).
+    :param angle_indices: state indices that are angles; the policy input is then
+        ``[x, sin x_a, cos x_a, ...]`` (``D' = D + 2·len(angle_indices)``), as in ``base/propagate.m``.
+    :param trapezoid: ``True`` for the trapezoid squash gSat, ``False`` for the plain sine gSin.
+    :param normalize_images: unused (PILCO rejects images); kept for SB3's constructor protocol.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        controller: str = "rbf",
+        controller_kwargs: dict[str, Any] | None = None,
+        angle_indices: Sequence[int] = (),
+        trapezoid: bool = True,
+        normalize_images: bool = False,
+    ) -> None:
+        super().__init__(
+            observation_space, action_space, normalize_images=normalize_images, squash_output=False
+        )
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(f"PILCO policies need a 1-D Box observation space, got {observation_space}")
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+            raise ValueError(f"PILCO policies need a 1-D Box action space, got {action_space}")
+        if controller not in ("rbf", "linear"):
+            raise ValueError(f"controller must be 'rbf' or 'linear', got {controller!r}")
+        self.controller_name = controller
+        self.controller_kwargs = dict(controller_kwargs or {})
+        self.angle_indices = tuple(int(i) for i in angle_indices)
+        self.trapezoid = bool(trapezoid)
+        self.state_dim = int(observation_space.shape[0])
+        self.input_dim = self.state_dim + 2 * len(self.angle_indices)
+        self.action_dim = int(action_space.shape[0])
+        self.controller = self._make_controller(self.controller_kwargs)
+
+    # ------------------------------------------------------------------------------------------------
+    # construction
+    def _make_controller(self, kwargs: dict[str, Any]) -> torch.nn.Module:
+        """Build ``SquashedController(base, low, high)`` from the constructor settings (float64)."""
+        from sb3_pilco.controllers import LinearController, RBFController, SquashedController
+
+        kwargs = dict(kwargs)
+        generator = kwargs.pop("generator", None)
+        if self.controller_name == "linear":
+            kwargs.setdefault("init_std", 0.01)
+            base = LinearController(self.input_dim, self.action_dim, generator=generator, **kwargs)
+        else:
+            kwargs.setdefault("n_basis", 100)
+            if "init_mean" not in kwargs:
+                kwargs["init_mean"] = torch.zeros(self.input_dim, dtype=DTYPE)
+            if "init_cov" not in kwargs:
+                kwargs["init_cov"] = torch.eye(self.input_dim, dtype=DTYPE)
+            kwargs["init_mean"] = torch.as_tensor(kwargs["init_mean"], dtype=DTYPE)
+            kwargs["init_cov"] = torch.as_tensor(kwargs["init_cov"], dtype=DTYPE)
+            base = RBFController(self.input_dim, self.action_dim, generator=generator, **kwargs)
+        assert isinstance(self.action_space, spaces.Box)
+        low = torch.as_tensor(self.action_space.low, dtype=DTYPE)
+        high = torch.as_tensor(self.action_space.high, dtype=DTYPE)
+        return SquashedController(base, low, high, trapezoid=self.trapezoid).to(DTYPE)
+
+    def reset_controller(
+        self, init_mean: np.ndarray | torch.Tensor, init_cov: np.ndarray | torch.Tensor
+    ) -> None:
+        """Re-draw the controller's initial parameters around a start distribution of the *state*.
+
+        Only the RBF controller uses it (centres ~ ``N(init_mean, init_cov)``, as ``settings_hc.m``); the
+        linear controller is re-drawn with its usual ``init_std``. Shapes ``(D,)`` and ``(D, D)``; angle
+        entries are trig-augmented by a point approximation (centres only need to be plausible inputs).
+        """
+        kwargs = dict(self.controller_kwargs)
+        if self.controller_name == "rbf":
+            mean = torch.as_tensor(init_mean, dtype=DTYPE)
+            cov = torch.as_tensor(init_cov, dtype=DTYPE)
+            if self.angle_indices:
+                extra = 2 * len(self.angle_indices)
+                mean = _trig_augment(mean, self.angle_indices)
+                big = torch.eye(self.input_dim, dtype=DTYPE) * 1e-4
+                big[: self.state_dim, : self.state_dim] = cov
+                big[self.state_dim :, self.state_dim :] += torch.eye(extra, dtype=DTYPE) * 0.1
+                cov = big
+            kwargs["init_mean"] = mean
+            kwargs["init_cov"] = cov
+        self.controller = self._make_controller(kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        """Everything ``PILCOPolicy.load`` needs to rebuild the same architecture."""
+        return dict(
+            observation_space=self.observation_space,
+            action_space=self.action_space,
+            controller=self.controller_name,
+            controller_kwargs={k: v for k, v in self.controller_kwargs.items() if k != "generator"},
+            angle_indices=self.angle_indices,
+            trapezoid=self.trapezoid,
+        )
+
+    # ------------------------------------------------------------------------------------------------
+    # evaluation
+    def policy_input(self, state: torch.Tensor) -> torch.Tensor:
+        """The controller input at a point: ``(..., D) -> (..., D')`` (float64, trig-augmented)."""
+        return _trig_augment(state.to(DTYPE), self.angle_indices)
+
+    def forward(self, obs: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
+        """Squashed action at a point, float64: ``(..., D) -> (..., U)`` in ``[low, high]``."""
+        return self.controller(self.policy_input(obs))
+
+    def _predict(self, observation: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
+        """SB3 hook: ``(B, D)`` observation of any float dtype → ``(B, U)`` action in the action-space dtype.
+
+        The maths runs in float64; only the returned action is cast, so ``action_space.contains`` holds for a
+        float32 action space (``spec/sb3_contract.md`` §1.8). ``deterministic`` is ignored: PILCO policies
+        have no exploration noise.
+        """
+        action = self.forward(observation)
+        return action.to(torch_dtype(self.action_space.dtype))
+
+    def moments(self, mean: torch.Tensor, cov: torch.Tensor) -> GaussianMoments:
+        """Moment-matched squashed action for a Gaussian policy input (a planning block).
+
+        :param mean: ``(..., D')`` mean of the policy input (the state, trig-augmented if angles).
+        :param cov: ``(..., D', D')``.
+        :return: ``GaussianMoments`` with mean ``(..., U)``, cov ``(..., U, U)``, cross ``(..., D', U)``.
+        """
+        return self.controller.moments(mean, cov)
+
+
+class RBFPolicy(PILCOPolicy):
+    """RBF-network (GP-mean) controller with trapezoid squash: the report's nonlinear policy (eq. 32)."""
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        controller_kwargs: dict[str, Any] | None = None,
+        angle_indices: Sequence[int] = (),
+        trapezoid: bool = True,
+        normalize_images: bool = False,
+        controller: str = "rbf",
+    ) -> None:
+        if controller != "rbf":
+            raise ValueError(f"RBFPolicy always uses the 'rbf' controller, got controller={controller!r}")
+        super().__init__(
+            observation_space,
+            action_space,
+            controller="rbf",
+            controller_kwargs=controller_kwargs,
+            angle_indices=angle_indices,
+            trapezoid=trapezoid,
+            normalize_images=normalize_images,
+        )
+
+
+class LinearPolicy(PILCOPolicy):
+    """Linear controller with trapezoid squash, ``u = σ(Wx + b)``: the 2014 helicopter agent's policy."""
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        controller_kwargs: dict[str, Any] | None = None,
+        angle_indices: Sequence[int] = (),
+        trapezoid: bool = True,
+        normalize_images: bool = False,
+        controller: str = "linear",
+    ) -> None:
+        if controller != "linear":
+            raise ValueError(
+                f"LinearPolicy always uses the 'linear' controller, got controller={controller!r}"
+            )
+        super().__init__(
+            observation_space,
+            action_space,
+            controller="linear",
+            controller_kwargs=controller_kwargs,
+            angle_indices=angle_indices,
+            trapezoid=trapezoid,
+            normalize_images=normalize_images,
+        )
+
+
+#: ``"MlpPolicy"`` is SB3's universal default name; for PILCO it is the RBF controller (the nonlinear one).
+MlpPolicy = RBFPolicy

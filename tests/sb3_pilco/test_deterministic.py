@@ -1,0 +1,56 @@
+"""Same seed, same result (sb3-contrib ``tests/test_deterministic.py``): data, policy and actions match exactly."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from sb3_pilco import PILCO
+
+pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
+
+
+def run(seed: int, policy: str = "LinearPolicy"):
+    env = gym.make("Pendulum-v1", max_episode_steps=25)
+    kwargs = dict(
+        n_initial_transitions=20,
+        horizon=3,
+        max_horizon=4,
+        horizon_increment=1,
+        max_new_transitions=20,
+        gp_train_iters=5,
+        policy_opt_iters=4,
+        max_reruns=0,
+        seed=seed,
+    )
+    if policy != "LinearPolicy":
+        kwargs["policy_kwargs"] = dict(controller_kwargs=dict(n_basis=5))
+    model = PILCO(policy, env, **kwargs).learn(total_timesteps=60)
+    vec = model.get_env()
+    obs = vec.reset()
+    actions, rewards = [], []
+    for _ in range(50):
+        action, _ = model.predict(obs, deterministic=False)
+        obs, reward, _, _ = vec.step(action)
+        actions.append(action)
+        rewards.append(reward)
+    return model, np.sum(actions), np.sum(rewards)
+
+
+@pytest.mark.parametrize("policy", ["LinearPolicy", "MlpPolicy"])
+def test_same_seed_same_result(policy):
+    model_a, actions_a, rewards_a = run(3, policy)
+    model_b, actions_b, rewards_b = run(3, policy)
+    assert actions_a == actions_b
+    assert rewards_a == rewards_b
+    np.testing.assert_array_equal(model_a.data_obs, model_b.data_obs)
+    np.testing.assert_array_equal(model_a.data_actions, model_b.data_actions)
+    for (name, a), b in zip(model_a.policy.state_dict().items(), model_b.policy.state_dict().values(), strict=True):
+        np.testing.assert_array_equal(a.numpy(), b.numpy(), err_msg=name)
+
+
+def test_different_seed_different_result():
+    _, actions_a, _ = run(3)
+    _, actions_b, _ = run(4)
+    assert actions_a != actions_b

@@ -1,0 +1,272 @@
+"""sb3-contrib-style run tests for PILCO (``tests/test_run.py::test_ars``): it runs, on tiny budgets."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from sb3_pilco import PILCO, LinearPolicy, MlpPolicy, RBFPolicy, StopTrainingOnFlightLength
+from sb3_pilco.common.warnings import PILCOInputWarning
+from sb3_pilco.moment_matching.types import GaussianMoments
+
+EPISODE = 25  # Pendulum episodes are cut to this many steps to keep the tests fast
+
+pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
+
+
+def tiny(**overrides):
+    """Settings that make one PILCO iteration take well under a second."""
+    settings = dict(
+        n_initial_transitions=20,
+        horizon=3,
+        horizon_increment=1,
+        max_horizon=4,
+        max_new_transitions=20,
+        gp_train_iters=5,
+        policy_opt_iters=3,
+        max_reruns=0,
+        policy_kwargs=dict(controller_kwargs=dict(n_basis=5)),
+        seed=0,
+    )
+    settings.update(overrides)
+    return settings
+
+
+def linear_tiny(**overrides):
+    settings = tiny(**overrides)
+    settings["policy_kwargs"] = overrides.get("policy_kwargs", None)
+    return settings
+
+
+def pendulum():
+    return gym.make("Pendulum-v1", max_episode_steps=EPISODE)
+
+
+class CountingCallback(BaseCallback):
+    """Counts every callback event and checks num_timesteps against the on_step count."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.steps = 0
+        self.rollout_starts = 0
+        self.rollout_ends = 0
+        self.training_start = 0
+        self.training_end = 0
+
+    def _on_training_start(self) -> None:
+        self.training_start += 1
+
+    def _on_rollout_start(self) -> None:
+        self.rollout_starts += 1
+
+    def _on_step(self) -> bool:
+        self.steps += 1
+        assert self.model.num_timesteps == self.num_timesteps
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.rollout_ends += 1
+
+    def _on_training_end(self) -> None:
+        self.training_end += 1
+
+
+def test_policy_aliases():
+    assert PILCO.policy_aliases["MlpPolicy"] is MlpPolicy is RBFPolicy
+    assert PILCO.policy_aliases["RBFPolicy"] is RBFPolicy
+    assert PILCO.policy_aliases["LinearPolicy"] is LinearPolicy
+
+
+@pytest.mark.parametrize("policy", ["MlpPolicy", "RBFPolicy", "LinearPolicy"])
+def test_pendulum_string_id(policy):
+    kwargs = tiny() if policy != "LinearPolicy" else linear_tiny()
+    model = PILCO(policy, "Pendulum-v1", verbose=1, **kwargs).learn(total_timesteps=30, log_interval=1)
+    # 20 random steps, then one full 200-step flight
+    assert model.num_timesteps == 220
+    assert model.n_trials == 1
+    assert model.dataset_size == 40
+    assert model.dynamics is not None and model.reward_model is not None
+
+
+def test_wide_start_distribution_warns():
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny())
+    with pytest.warns(PILCOInputWarning, match="initial observations vary"):
+        model.learn(total_timesteps=50)  # the second optimisation has seen two (random) Pendulum starts
+    assert model.n_trials == 2
+    assert model.start_distribution().cov[0, 0] > 1e-3
+
+
+def test_learn_with_callback_and_progress_bar():
+    callback = CountingCallback()
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny())
+    model.learn(total_timesteps=60, callback=callback, progress_bar=True)
+    assert callback.steps == model.num_timesteps
+    assert callback.training_start == callback.training_end == 1
+    # one rollout for the random data, one per trial
+    assert callback.rollout_starts == callback.rollout_ends == 1 + model.n_trials
+    assert model.num_timesteps >= 60
+
+
+def test_on_step_false_stops_training():
+    class StopAfter(BaseCallback):
+        def _on_step(self) -> bool:
+            return self.num_timesteps < 30
+
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny())
+    model.learn(total_timesteps=1000, callback=StopAfter())
+    assert model.num_timesteps == 30
+    assert model.n_trials == 1
+    # the 10 steps of the interrupted flight are real data too
+    assert model.dataset_size == 30
+
+
+def test_stop_on_flight_length():
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny())
+    stopper = StopTrainingOnFlightLength(EPISODE)
+    model.learn(total_timesteps=10_000, callback=stopper)
+    assert stopper.success_length == EPISODE
+    assert model.n_trials == 1
+
+
+def test_continue_learning_and_horizon_schedule():
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny(max_horizon=10))
+    model.learn(total_timesteps=45)
+    assert model.n_trials == 1 and model.current_horizon() == 4
+    steps = model.num_timesteps
+    model.learn(total_timesteps=EPISODE, reset_num_timesteps=False)
+    assert model.num_timesteps == steps + EPISODE
+    assert model.n_trials == 2
+    assert model.n_policy_optimisations == 2
+    assert model.current_horizon() == 5
+
+
+def test_short_flights_are_reflown_and_count_as_trials():
+    # every Pendulum flight lasts EPISODE steps < min_trial_length, so each policy is flown 1 + max_reruns times
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny(min_trial_length=100, max_reruns=2))
+    model.learn(total_timesteps=21)
+    assert model.n_policy_optimisations == 1
+    assert model.n_trials == 3
+    assert model.dataset_size == 20 + 3 * 20
+
+
+def test_short_flights_can_be_dropped():
+    model = PILCO(
+        "LinearPolicy",
+        pendulum(),
+        **linear_tiny(min_trial_length=100, max_reruns=2, keep_short_flights=False),
+    )
+    model.learn(total_timesteps=21)
+    assert model.n_trials == 3
+    assert model.dataset_size == 20 + 20  # only the accepted (last) flight
+
+
+def test_vec_env_with_one_env():
+    env = make_vec_env(pendulum, n_envs=1, seed=0)
+    model = PILCO("LinearPolicy", env, **linear_tiny()).learn(total_timesteps=21)
+    assert model.n_trials == 1
+    mean, _ = evaluate_policy(model, env, n_eval_episodes=2, deterministic=True)
+    assert np.isfinite(mean)
+
+
+@pytest.mark.parametrize(
+    "cost_settings",
+    [
+        dict(cost="reward_model", cost_transform="pessimistic"),
+        dict(cost="reward_model", cost_transform="optimistic", reward_scale=10.0),
+        dict(cost="saturating", cost_kwargs=dict(target=[1.0, 0.0, 0.0], width=0.5)),
+    ],
+)
+def test_cost_modes(cost_settings):
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny(**cost_settings)).learn(total_timesteps=21)
+    assert (model.reward_model is not None) == (cost_settings["cost"] == "reward_model")
+    traj = model.predict_trajectory(4)
+    assert torch.isfinite(traj.total).all()
+
+
+def test_custom_cost_block():
+    from sb3_pilco.costs import saturating_cost_moments
+
+    target = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    weight = torch.eye(3, dtype=torch.float64)
+    calls = []
+
+    def cost(mean: torch.Tensor, cov: torch.Tensor) -> GaussianMoments:
+        calls.append(1)
+        return saturating_cost_moments(mean, cov, target=target, weight=weight)
+
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny(cost=cost)).learn(total_timesteps=21)
+    assert calls and model.reward_model is None
+
+
+def test_nlpd_data_selection():
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny(data_selection="nlpd", max_new_transitions=5))
+    model.learn(total_timesteps=21)
+    assert model.dataset_size == 20 + 5
+
+
+def test_sparse_switch():
+    model = PILCO("LinearPolicy", pendulum(), **linear_tiny(sparse_threshold=30, n_inducing=10))
+    model.learn(total_timesteps=21 + EPISODE)  # second fit sees 40 > 30 transitions
+    assert model._gp_kind == "sparse"
+    assert model.dynamics.posterior().inputs.shape[0] == 10
+
+
+def test_heli_tiny():
+    heli_gym = pytest.importorskip("heli_gym")
+    assert heli_gym is not None
+    model = PILCO(
+        "LinearPolicy",
+        "HeliCompetition-v0",
+        **linear_tiny(n_initial_transitions=30, cost="saturating", max_new_transitions=30),
+    )
+    model.learn(total_timesteps=31)
+    assert model.n_trials >= 1
+    assert model.dataset_size >= 31
+    np.testing.assert_allclose(model.start_distribution().mean, 0.0, atol=1e-12)
+    np.testing.assert_allclose(model.start_distribution().cov, 1e-4 * np.eye(12), atol=1e-12)
+
+
+@pytest.mark.parametrize("policy", ["MlpPolicy", "LinearPolicy"])
+def test_predict_single_and_batched(policy):
+    env = gym.make("Pendulum-v1")
+    model = PILCO(policy, env, **(tiny() if policy != "LinearPolicy" else linear_tiny()))
+    obs, _ = env.reset(seed=0)
+    action, state = model.predict(obs, deterministic=True)
+    assert state is None
+    assert action.shape == env.action_space.shape
+    assert action.dtype == env.action_space.dtype
+    assert env.action_space.contains(action)
+    vec = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+    batch = vec.reset()
+    actions, _ = model.predict(batch, deterministic=True)
+    assert actions.shape == (2, *env.action_space.shape)
+    assert actions.dtype == env.action_space.dtype
+    # deterministic: the flag changes nothing
+    np.testing.assert_array_equal(model.predict(obs, deterministic=False)[0], action)
+    with pytest.raises(ValueError):
+        model.predict((obs, {}))
+
+
+def test_predict_float64_action_space_and_bounds():
+    """The squash maps to the bounds of an asymmetric box, and keeps a float64 dtype."""
+
+    class Shifted(gym.ActionWrapper):
+        def __init__(self, env: gym.Env) -> None:
+            super().__init__(env)
+            self.action_space = gym.spaces.Box(-1.0, 3.0, (1,), np.float64)
+
+        def action(self, action):
+            return np.asarray(action, dtype=np.float32) - 1.0
+
+    env = Shifted(pendulum())
+    model = PILCO("LinearPolicy", env, **linear_tiny(policy_kwargs=dict(controller_kwargs=dict(init_std=10.0))))
+    obs = np.stack([env.observation_space.sample() for _ in range(200)])
+    actions, _ = model.predict(obs)
+    assert actions.dtype == np.float64
+    assert actions.min() >= -1.0 and actions.max() <= 3.0
+    assert actions.min() < 0.0 and actions.max() > 2.0  # large weights reach both ends of [-1, 3]
