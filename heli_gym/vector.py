@@ -45,6 +45,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from heli_gym.dynamics.params import DEFAULT_PARAMS, HeliParams, params_vector
 from heli_gym.dynamics.state import STATE_FIELDS, HeliState, StateLayout, observation_layout
 from heli_gym.dynamics.step import OUT_OBS, OUT_REWARD, OUT_SIZE, step_kernel
+from heli_gym.dynamics.wind import WindMemo
 from heli_gym.envs.heli_competition import RENDER_MODES, RESET_OPTIONS, RNG_CHOICES
 from heli_gym.envs.utils import check_bool, check_choice, check_positive_int
 from heli_gym.noise import java_scramble_seed, java_standard_normals
@@ -139,6 +140,8 @@ class HeliBatch:
         self.mdp = np.zeros(batch, dtype=np.int64)
         self.wind_kind = np.zeros(batch, dtype=np.int64)
         self.wind_coef = np.zeros((batch, 2, 4), dtype=np.float64)
+        self._wind_memo = WindMemo(self.max_steps)
+        self._wind_slot = np.full(batch, -1, dtype=np.int64)
         mdps = _per_row(mdp, batch, "mdp")
         self.set_tasks(range(batch), mdps, self._split_wind_params(wind_params))
         self._eps = np.zeros((batch, 6), dtype=np.float64)
@@ -171,6 +174,7 @@ class HeliBatch:
                 raise ValueError(f"invalid wind_params for helicopter {row}: {e}") from e
             self.wind_kind[row] = model.kind_code
             self.wind_coef[row] = model.coefficients
+        self._wind_slot = self._wind_memo.assign(self.wind_kind, self.wind_coef)
 
     def reset(self, rows: np.ndarray | None = None, seeds: Sequence[int | None] | None = None) -> np.ndarray:
         """Put helicopters back into the initial state (§4.5).
@@ -235,8 +239,9 @@ class HeliBatch:
         out = np.empty((self.num_envs, OUT_SIZE), dtype=np.float64)
         state = self.state
         step_kernel(
-            state.values, state.n, state.crashed, act, eps, self.wind_kind, self.wind_coef, self._params_vec,
-            self.max_steps, self.check_altitude, self.clip_obs, out,
+            state.values, state.n, state.crashed, act, eps, self.wind_kind, self.wind_coef,
+            self._wind_memo.table, self._wind_slot, self._params_vec, self.max_steps, self.check_altitude,
+            self.clip_obs, out,
         )  # fmt: skip
         terminated = state.crashed.copy()
         truncated = (state.n >= self.max_steps) & ~terminated
@@ -266,11 +271,12 @@ class HeliVecEnv(VecEnv):
         observation_space = spaces.Box(np.array(layout.low), np.array(layout.high), dtype=np.float64)
         action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float64)
         super().__init__(self.batch.num_envs, observation_space, action_space)
-        self.metadata = {
+        metadata: dict[str, Any] = {
             "render_modes": [m for m in RENDER_MODES if m == "rgb_array"],
             "render_fps": 10,
             "observation_layout": layout,
         }
+        self.metadata = metadata
         self.observation_layout = layout
         self._actions: np.ndarray | None = None
         self._last_actions = np.zeros((self.num_envs, 4), dtype=np.float64)
@@ -283,14 +289,19 @@ class HeliVecEnv(VecEnv):
         :return: ``(B, 12)`` observations (zeros).
         """
         rows = np.arange(self.num_envs)
-        for row, options in enumerate(self._options):
-            if options:
-                unknown = sorted(set(options) - set(RESET_OPTIONS))
-                if unknown:
-                    raise ValueError(
-                        f"unknown reset options {unknown}; allowed options are {list(RESET_OPTIONS)}"
-                    )
-                self.batch.set_tasks([row], [options.get("mdp")], [options.get("wind_params")])
+        task_rows = [row for row, options in enumerate(self._options) if options]
+        for row in task_rows:
+            unknown = sorted(set(self._options[row]) - set(RESET_OPTIONS))
+            if unknown:
+                raise ValueError(
+                    f"unknown reset options {unknown}; allowed options are {list(RESET_OPTIONS)}"
+                )
+        if task_rows:
+            self.batch.set_tasks(
+                task_rows,
+                [self._options[row].get("mdp") for row in task_rows],
+                [self._options[row].get("wind_params") for row in task_rows],
+            )
         obs = self.batch.reset(rows, self._seeds)
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self._last_actions[:] = 0.0

@@ -40,20 +40,22 @@ def _process_pool(specs: Sequence[RunSpec], workers: int) -> Iterator[dict[str, 
 
 def ray_init_kwargs(workers: int) -> dict[str, Any]:
     """``ray.init`` kwargs: the cluster at ``RAY_ADDRESS`` (code shipped as a ``working_dir``), else a local
-    single-node instance with ``workers`` CPUs whose workers import the suite from this checkout."""
+    single-node instance with ``workers`` CPUs (its workers import the suite through ``PYTHONPATH``)."""
     address = os.environ.get("RAY_ADDRESS")
     if address:
         return {
             "address": address,
             "runtime_env": {"working_dir": str(REPO_ROOT), "excludes": RAY_EXCLUDES},
         }
-    pythonpath = os.pathsep.join(p for p in (str(REPO_ROOT), os.environ.get("PYTHONPATH", "")) if p)
-    return {
-        "num_cpus": workers,
-        "include_dashboard": False,
-        "log_to_driver": False,
-        "runtime_env": {"env_vars": {"PYTHONPATH": pythonpath, "OMP_NUM_THREADS": "1"}},
-    }
+    return {"num_cpus": workers, "include_dashboard": False, "log_to_driver": False}
+
+
+def _export_pythonpath() -> None:
+    """Let local Ray workers, which inherit the driver's environment, import ``benchmarks.suite``."""
+    parts = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    if str(REPO_ROOT) not in parts:
+        os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), *parts])
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def _ray(specs: Sequence[RunSpec], workers: int) -> Iterator[dict[str, Any]]:
@@ -64,6 +66,7 @@ def _ray(specs: Sequence[RunSpec], workers: int) -> Iterator[dict[str, Any]]:
         raise RuntimeError('--backend ray needs Ray: pip install -c constraints.txt "ray>=2.9"') from e
     started = not ray.is_initialized()
     if started:
+        _export_pythonpath()
         ray.init(**ray_init_kwargs(workers))
     try:
         remote_run = ray.remote(num_cpus=1)(run_one)

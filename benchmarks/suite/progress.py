@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from benchmarks.suite.config import DT_S
@@ -28,6 +29,7 @@ class TrainingLog:
 
     :param episodes: finished training episodes as ``{"episode", "env_steps", "wall_s", "length", "return"}``.
     :param n_episodes: count of finished training episodes.
+    :param n_trials: the episodes that are trials (all of them, except PILCO's random initial episodes).
     :param longest: longest training flight so far (steps).
     :param first_success: the episode record of the first full-length flight, or ``None``.
     :param curve: learning-curve checkpoints (evaluations with ``env_steps``, ``episodes``, ``wall_s``).
@@ -35,15 +37,32 @@ class TrainingLog:
 
     episodes: list[dict[str, Any]] = field(default_factory=list)
     n_episodes: int = 0
+    n_trials: int = 0
     longest: int = 0
     first_success: dict[str, Any] | None = None
     curve: list[dict[str, Any]] = field(default_factory=list)
 
-    def add_episode(self, length: int, ret: float, env_steps: int, wall_s: float, success_steps: int) -> None:
-        """Record one finished training episode; mark it if it is the first full-length flight."""
+    def add_episode(
+        self,
+        length: int,
+        ret: float,
+        env_steps: int,
+        wall_s: float,
+        success_steps: int,
+        phase: str | None = None,
+    ) -> None:
+        """Record one finished training episode; mark it if it is the first full-length flight.
+
+        :param phase: the learner's phase when it ended; PILCO's ``"random"`` episodes (initial data) are not
+            trials, every other episode is.
+        """
         self.n_episodes += 1
+        if phase != "random":
+            self.n_trials += 1
         record = {
             "episode": self.n_episodes,
+            "trial": self.n_trials if phase != "random" else None,
+            "phase": phase,
             "env_steps": int(env_steps),
             "experience_s": float(env_steps * DT_S),
             "wall_s": float(wall_s),
@@ -64,6 +83,7 @@ class TrainingLog:
             env_steps=int(env_steps),
             experience_s=float(env_steps * DT_S),
             episodes=self.n_episodes,
+            trials=self.n_trials,
             wall_s=float(wall_s),
         )
         if trial is not None:
@@ -81,6 +101,7 @@ class SuiteCallback(BaseCallback):
     :param monitors: ``Monitor`` wrappers to poll; ``None`` reads the ``"episode"`` entries of ``infos``.
     :param stop_on_success: end training at the first full-length training flight.
     :param max_wall_s: end training after this many seconds (``0``: never).
+    :param label: when given, one progress line per checkpoint is printed with this prefix.
     """
 
     def __init__(
@@ -91,6 +112,7 @@ class SuiteCallback(BaseCallback):
         monitors: Sequence[Any] | None = None,
         stop_on_success: bool = False,
         max_wall_s: float = 0.0,
+        label: str | None = None,
     ) -> None:
         super().__init__(verbose=0)
         self.evaluate = evaluate
@@ -99,6 +121,7 @@ class SuiteCallback(BaseCallback):
         self.monitors = list(monitors) if monitors is not None else None
         self.stop_on_success = stop_on_success
         self.max_wall_s = max_wall_s
+        self.label = label
         self.log = TrainingLog()
         self._t0 = 0.0
         self.eval_s = 0.0
@@ -126,10 +149,11 @@ class SuiteCallback(BaseCallback):
             updates = int(getattr(self.model, "_n_updates", 0))
             if updates > 0 and updates != self._evaluated_updates:
                 self._evaluated_updates = updates
-                self.checkpoint(trial=self.log.n_episodes)
+                self.checkpoint(trial=self.log.n_trials)
 
     def _on_rollout_end(self) -> None:
-        self._collect_episodes()
+        if self.monitors is not None:  # the step infos were already read in _on_step
+            self._collect_episodes()
 
     # --- helpers ---------------------------------------------------------------------------------
     def wall_total(self) -> float:
@@ -146,10 +170,18 @@ class SuiteCallback(BaseCallback):
         stats = self.evaluate()
         self.eval_s += time.perf_counter() - start
         self.log.add_checkpoint(stats, self.num_timesteps, self.elapsed(), trial)
+        if self.label is not None:
+            print(
+                f"  [{self.label}] step {self.num_timesteps}, episodes {self.log.n_episodes}, "
+                f"longest training flight {self.log.longest}, eval return {np.mean(stats.returns):.4g}, "
+                f"eval length {np.mean(stats.lengths):.0f}, train {self.elapsed():.0f} s",
+                flush=True,
+            )
 
     def _collect_episodes(self) -> None:
+        phase = self.locals.get("phase") if self.locals else None
         for length, ret in self._new_episodes():
-            self.log.add_episode(length, ret, self.num_timesteps, self.elapsed(), self.success_steps)
+            self.log.add_episode(length, ret, self.num_timesteps, self.elapsed(), self.success_steps, phase)
 
     def _new_episodes(self) -> list[tuple[int, float]]:
         if self.monitors is None:

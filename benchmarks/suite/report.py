@@ -74,8 +74,8 @@ def _trials_cell(summary: dict[str, Any], algo: str) -> str:
         return NOT_RUN
     stats = summary["algos"][algo]["trials_to_success"]
     if stats is None:
-        most = max(r["total"]["episodes"] for r in runs)
-        return f"no 600 s flight in {len(runs)} run(s) (up to {fmt_num(most)} episodes)"
+        most = max(r["total"].get("trials", r["total"]["episodes"]) for r in runs)
+        return f"no 600 s flight in {len(runs)} run(s) (up to {fmt_num(most)} trials)"
     return (
         f"{fmt_num(stats['median'])} (median; {fmt_num(stats['min'])}–{fmt_num(stats['max'])}), "
         f"{stats['n']}/{len(runs)} runs"
@@ -213,9 +213,7 @@ def runs_table(summary: dict[str, Any]) -> list[str]:
         first_cell = (
             "none"
             if first is None
-            else (
-                f"{first['episodes']} / {fmt_num(first['env_steps'])} / {fmt_num(first['experience_s'], 1)}"
-            )
+            else (f"{first['trials']} / {fmt_num(first['env_steps'])} / {fmt_num(first['experience_s'], 1)}")
         )
         best, final = r["best_eval"], r["final_eval"]
         rows.append(

@@ -100,6 +100,7 @@ def run_weak(spec: RunSpec) -> RunOutcome:
         # Needs no experience: every evaluation flight of the untrained controller is full length.
         log.first_success = {
             "episode": 0,
+            "trial": 0,
             "env_steps": 0,
             "experience_s": 0.0,
             "wall_s": 0.0,
@@ -174,6 +175,7 @@ def run_sb3(spec: RunSpec) -> RunOutcome:
         eval_every=spec.eval_every,
         stop_on_success=spec.stop_on_success,
         max_wall_s=spec.max_wall_s,
+        label=spec.run_id,
     )
     model.learn(total_timesteps=spec.budget_steps, callback=callback)
     final = _evaluator(spec, predict, spec.eval_episodes)()
@@ -232,6 +234,7 @@ def run_pilco(spec: RunSpec) -> RunOutcome:
         monitors=[env],
         stop_on_success=spec.stop_on_success,
         max_wall_s=spec.max_wall_s,
+        label=spec.run_id,
     )
     model.learn(total_timesteps=spec.budget_steps, callback=callback)
     final = _evaluator(spec, predict, spec.eval_episodes)()
@@ -262,6 +265,7 @@ def _final_checkpoint(outcome: RunOutcome) -> dict[str, Any]:
         env_steps=outcome.env_steps,
         experience_s=outcome.env_steps * DT_S,
         episodes=outcome.log.n_episodes,
+        trials=outcome.log.n_trials,
         wall_s=outcome.train_wall_s,
         final=True,
     )
@@ -303,6 +307,7 @@ def build_record(
         total={
             "env_steps": outcome.env_steps,
             "episodes": outcome.log.n_episodes,
+            "trials": outcome.log.n_trials,
             "experience_s": outcome.env_steps * DT_S,
             "wall_s": outcome.train_wall_s,
             "wall_total_s": outcome.wall_total_s,

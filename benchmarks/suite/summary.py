@@ -49,6 +49,7 @@ def compact_run(record: dict[str, Any]) -> dict[str, Any]:
         if first is None
         else {
             "episodes": first["episode"],
+            "trials": first["trial"] if first.get("trial") is not None else first["episode"],
             "env_steps": first["env_steps"],
             "experience_s": first["env_steps"] * DT_S,
             "wall_s": first["wall_s"],
@@ -84,7 +85,8 @@ def group_stats(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "budget_steps": sorted({r["budget_steps"] for r in rows}),
         "n_success": len(succ),
         "success_mdps": sorted({r["mdp"] for r in succ}),
-        "trials_to_success": _stats([r["first_success"]["episodes"] for r in succ]),
+        "trials_to_success": _stats([r["first_success"]["trials"] for r in succ]),
+        "episodes_to_success": _stats([r["first_success"]["episodes"] for r in succ]),
         "steps_to_success": _stats([r["first_success"]["env_steps"] for r in succ]),
         "wall_to_success_s": _stats([r["first_success"]["wall_s"] for r in succ]),
         "best_return": _stats(best),

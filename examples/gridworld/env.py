@@ -121,7 +121,7 @@ def _frozen(array: np.ndarray) -> np.ndarray:
     return array
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GridWorldModel:
     """Deterministic tabular MDP of a gridworld: states are sites, numbered ``row * n_cols + col``.
 
@@ -145,6 +145,10 @@ class GridWorldModel:
         cells = _frozen(np.array(self.cells, dtype=np.int64, copy=True))
         if cells.ndim != 2:
             raise ValueError(f"cells must be a 2-D array, got shape {cells.shape}")
+        if not np.isin(cells, list(Cell)).all():
+            raise ValueError(f"cells must hold Cell codes {[int(c) for c in Cell]}, got {np.unique(cells)}")
+        if int(np.sum(cells == Cell.START)) != 1:
+            raise ValueError(f"cells need exactly one START site, found {int(np.sum(cells == Cell.START))}")
         object.__setattr__(self, "cells", cells)
         next_state, reward, terminal = self._build_tables(cells, self.rewards)
         object.__setattr__(self, "next_state", _frozen(next_state))
@@ -263,7 +267,7 @@ class GridWorldEnv(gym.Env[np.int64, np.int64]):
     :param render_mode: ``"ansi"`` to render the grid as text, or ``None``.
     """
 
-    metadata = {"render_modes": ["ansi"]}
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}
 
     def __init__(
         self,

@@ -31,7 +31,7 @@ from heli_gym.dynamics.quaternion import (
     rotate_world_to_body,
 )
 from heli_gym.dynamics.state import S_NOISE, S_POS, S_QUAT, S_RATE, S_VEL, STATE_SIZE, HeliState
-from heli_gym.dynamics.wind import wind_at
+from heli_gym.dynamics.wind import wind_at_cached
 from heli_gym.tasks.reward import crash_penalty, quadratic_reward
 
 __all__ = [
@@ -124,6 +124,8 @@ def _step_row(
     eps: np.ndarray,
     wind_kind: np.ndarray,
     wind_coef: np.ndarray,
+    wind_table: np.ndarray,
+    wind_slot: np.ndarray,
     p: np.ndarray,
     b: int,
     max_steps: int,
@@ -157,7 +159,7 @@ def _step_row(
     # §4.3 step 3: 10 Euler sub-steps of dt = 0.01 s, in the exact order of the source.
     for k in range(int(p[prm.PRM_SUBSTEPS])):
         # 3.1: wind at the truncated time of this sub-step (§4.4).
-        wind_ns, wind_ew = wind_at(wind_kind[b], wind_coef[b], step_index, k)
+        wind_ns, wind_ew = wind_at_cached(wind_kind[b], wind_coef[b], step_index, k, wind_table, wind_slot[b])
         # 3.2: position from the old velocity.
         pos = (pos[0] + dt * vel[0], pos[1] + dt * vel[1], pos[2] + dt * vel[2])
         # 3.3: body velocity and body wind.
@@ -249,6 +251,8 @@ def step_kernel(
     eps: np.ndarray,
     wind_kind: np.ndarray,
     wind_coef: np.ndarray,
+    wind_table: np.ndarray,
+    wind_slot: np.ndarray,
     p: np.ndarray,
     max_steps: int,
     check_altitude: bool,
@@ -269,6 +273,9 @@ def step_kernel(
     :param eps: ``(B, 6)`` float64 standard-normal draws of this step (zeros for noise off).
     :param wind_kind: ``(B,)`` int64 wind kind codes (:data:`heli_gym.dynamics.wind.WIND_KINDS`).
     :param wind_coef: ``(B, 2, 4)`` float64 wind coefficients ``(A, Ω, Φ, C)`` per axis.
+    :param wind_table: ``(T, M, 2)`` float64 memo of the sinusoidal winds
+        (:class:`~heli_gym.dynamics.wind.WindMemo`), filled in place; ``T = 0`` for none.
+    :param wind_slot: ``(B,)`` int64 row of ``wind_table`` for each helicopter, −1 for none.
     :param p: the packed parameter vector of :func:`~heli_gym.dynamics.params.params_vector`.
     :param max_steps: episode length N_MAX (6000).
     :param check_altitude: also crash on |D| > 20 (off in the competition).
@@ -281,20 +288,9 @@ def step_kernel(
         return bad
     for b in range(values.shape[0]):
         _step_row(
-            values,
-            n,
-            crashed,
-            action,
-            eps,
-            wind_kind,
-            wind_coef,
-            p,
-            b,
-            max_steps,
-            check_altitude,
-            clip_obs,
-            out,
-        )
+            values, n, crashed, action, eps, wind_kind, wind_coef, wind_table, wind_slot, p, b,
+            max_steps, check_altitude, clip_obs, out,
+        )  # fmt: skip
     return -1
 
 
@@ -318,6 +314,9 @@ class StepResult:
     truncated: np.ndarray
     reward_terms: np.ndarray
     wind: np.ndarray
+
+
+_NO_MEMO = np.full((0, 1, 2), np.nan)
 
 
 def _as_batch(array: np.ndarray, width: int, batch: int, name: str) -> np.ndarray:
@@ -362,8 +361,8 @@ def control_step(
     coef = np.ascontiguousarray(wind_coef, dtype=np.float64).reshape(batch, 2, 4)
     out = np.empty((batch, OUT_SIZE), dtype=np.float64)
     bad = step_kernel(
-        new.values, new.n, new.crashed, act, noise, kinds, coef, params_vector(params),
-        int(max_steps), bool(check_altitude), bool(clip_obs), out,
+        new.values, new.n, new.crashed, act, noise, kinds, coef, _NO_MEMO, np.full(batch, -1, dtype=np.int64),
+        params_vector(params), int(max_steps), bool(check_altitude), bool(clip_obs), out,
     )  # fmt: skip
     if bad >= 0:
         raise ValueError(f"action row {bad} contains NaN or inf: {act[bad]}")

@@ -21,9 +21,12 @@ from numba import njit
 
 __all__ = [
     "WIND_KINDS",
+    "WindMemo",
     "WindModel",
     "sinusoid_from_raw",
     "wind_at",
+    "wind_at_cached",
+    "wind_tick",
     "wind_time",
 ]
 
@@ -68,18 +71,37 @@ def sinusoid_from_raw(max_strength: float, hz: float, phase: float, center: floa
 
 
 @njit(cache=True)
-def wind_time(n: int, k: int) -> float:
-    """Truncated wind time of sub-step ``k`` of control step ``n`` (§4.4).
+def wind_tick(n: int, k: int) -> int:
+    """The truncated wind time of sub-step ``k`` of control step ``n`` in units of 10 ms (§4.4).
 
-    ``t = n·0.1 + k·0.01``, then ``t ← trunc(100·t)/100`` (integer truncation of the floating product, so
-    0.2999… becomes 0.29).
+    ``trunc(100·(n·0.1 + k·0.01))``: integer truncation of the floating product, so a raw time of 0.2999…
+    gives 29.
+
+    :param n: control steps already taken in the episode (before the increment).
+    :param k: sub-step index, 0..9.
+    :return: the tick ``m``; the wind time is ``m / 100`` s.
+    """
+    t = n * CONTROL_PERIOD + k * SUBSTEP
+    return int(100.0 * t)
+
+
+@njit(cache=True)
+def wind_time(n: int, k: int) -> float:
+    """Truncated wind time ``trunc(100·(n·0.1 + k·0.01))/100`` [s] of sub-step ``k`` of step ``n`` (§4.4).
 
     :param n: control steps already taken in the episode (before the increment).
     :param k: sub-step index, 0..9.
     :return: the quantised time [s].
     """
-    t = n * CONTROL_PERIOD + k * SUBSTEP
-    return float(int(100.0 * t)) / 100.0
+    return float(wind_tick(n, k)) / 100.0
+
+
+@njit(cache=True)
+def _sinusoid_pair(coef: np.ndarray, t: float) -> tuple[float, float]:
+    """``A·sin(Ω·t + Φ) + C`` for both axes (§4.4)."""
+    north = coef[0, 0] * math.sin(coef[0, 1] * t + coef[0, 2]) + coef[0, 3]
+    east = coef[1, 0] * math.sin(coef[1, 1] * t + coef[1, 2]) + coef[1, 3]
+    return (north, east)
 
 
 @njit(cache=True)
@@ -94,13 +116,78 @@ def wind_at(kind: int, coef: np.ndarray, n: int, k: int) -> tuple[float, float]:
     :return: ``(wind_NS, wind_EW)`` [m/s].
     """
     if kind == WIND_SINUSOIDAL:
-        t = wind_time(n, k)
-        north = coef[0, 0] * math.sin(coef[0, 1] * t + coef[0, 2]) + coef[0, 3]
-        east = coef[1, 0] * math.sin(coef[1, 1] * t + coef[1, 2]) + coef[1, 3]
-        return (north, east)
+        return _sinusoid_pair(coef, wind_time(n, k))
     if kind == WIND_STATIC:
         return (coef[0, 3], coef[1, 3])
     return (0.0, 0.0)
+
+
+@njit(cache=True)
+def wind_at_cached(
+    kind: int, coef: np.ndarray, n: int, k: int, table: np.ndarray, slot: int
+) -> tuple[float, float]:
+    """:func:`wind_at`, memoised per 10 ms tick in ``table[slot]`` (same values, bit for bit).
+
+    The sinusoidal wind depends on ``(n, k)`` only through the tick ``m`` of :func:`wind_tick`, so its
+    ``sin`` calls (with arguments up to ~3·10⁴ rad) are computed once per tick and task and then looked up.
+    Entries still NaN are computed and stored on first use.
+
+    :param kind: wind kind code.
+    :param coef: ``(2, 4)`` coefficients.
+    :param n: control steps already taken.
+    :param k: sub-step index.
+    :param table: ``(T, M, 2)`` float64 memo, NaN where not yet computed.
+    :param slot: this task's row of ``table``, or −1 for no memo.
+    :return: ``(wind_NS, wind_EW)`` [m/s].
+    """
+    if kind != WIND_SINUSOIDAL or slot < 0:
+        return wind_at(kind, coef, n, k)
+    m = wind_tick(n, k)
+    if m < 0 or m >= table.shape[1]:
+        return _sinusoid_pair(coef, float(m) / 100.0)
+    north = table[slot, m, 0]
+    if north != north:  # NaN: not computed yet
+        north, east = _sinusoid_pair(coef, float(m) / 100.0)
+        table[slot, m, 0] = north
+        table[slot, m, 1] = east
+        return (north, east)
+    return (north, table[slot, m, 1])
+
+
+class WindMemo:
+    """Memo tables of :func:`wind_at_cached` for the sinusoidal tasks of a batch.
+
+    Rows with the same wind share a slot; at most ``max_slots`` distinct sinusoidal winds get one (the others,
+    and all non-sinusoidal rows, get −1 and are computed directly). A table holds ``10·max_steps + 10`` ticks
+    (0.96 MB per task for 6000 steps).
+
+    :param max_steps: episode length, which bounds the ticks worth storing.
+    :param max_slots: the most distinct winds to memoise.
+    """
+
+    def __init__(self, max_steps: int, max_slots: int = 16) -> None:
+        self.length = 10 * int(max_steps) + 10
+        self.max_slots = int(max_slots)
+        self.table = np.full((0, self.length, 2), np.nan)
+
+    def assign(self, kinds: np.ndarray, coefs: np.ndarray) -> np.ndarray:
+        """Build fresh (empty) tables for the given rows and return each row's slot.
+
+        :param kinds: ``(B,)`` wind kind codes.
+        :param coefs: ``(B, 2, 4)`` coefficients.
+        :return: ``(B,)`` int64 slots (−1: not memoised).
+        """
+        slots = np.full(len(kinds), -1, dtype=np.int64)
+        seen: dict[bytes, int] = {}
+        for row in range(len(kinds)):
+            if int(kinds[row]) != WIND_SINUSOIDAL:
+                continue
+            key = np.ascontiguousarray(coefs[row], dtype=np.float64).tobytes()
+            if key not in seen and len(seen) < self.max_slots:
+                seen[key] = len(seen)
+            slots[row] = seen.get(key, -1)
+        self.table = np.full((len(seen), self.length, 2), np.nan)
+        return slots
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from gymnasium import spaces
 from heli_gym.dynamics.params import DEFAULT_PARAMS, HeliParams, params_vector
 from heli_gym.dynamics.state import STATE_FIELDS, HeliState, StateLayout, observation_layout
 from heli_gym.dynamics.step import OUT_OBS, OUT_REWARD, OUT_SIZE, OUT_STATE, OUT_TERMS, OUT_WIND, step_kernel
-from heli_gym.dynamics.wind import WindModel
+from heli_gym.dynamics.wind import WindMemo, WindModel
 from heli_gym.envs.utils import check_bool, check_choice, check_positive_int
 from heli_gym.noise import java_scramble_seed, java_standard_normals
 from heli_gym.tasks.mdps import VERSIONS, mdp_wind_params, wind_model
@@ -227,6 +227,8 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
         self.wind: WindModel = WindModel.none()
         self._wind_kind = np.zeros(1, dtype=np.int64)
         self._wind_coef = np.zeros((1, 2, 4), dtype=np.float64)
+        self._wind_memo = WindMemo(self.max_steps, max_slots=1)
+        self._wind_slot = np.full(1, -1, dtype=np.int64)
         self._set_wind(wind_params)
 
         self.observation_layout: StateLayout = observation_layout(self.params, clipped=self.clip_obs)
@@ -256,6 +258,7 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
         self.wind = model
         self._wind_kind[0] = model.kind_code
         self._wind_coef[0] = model.coefficients
+        self._wind_slot = self._wind_memo.assign(self._wind_kind, self._wind_coef)
 
     def _apply_options(self, options: dict[str, Any]) -> None:
         """Apply ``reset`` options (``mdp``, ``wind_params``)."""
@@ -342,7 +345,8 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
         state = self._state
         step_kernel(
             state.values, state.n, state.crashed, act, eps, self._wind_kind, self._wind_coef,
-            self._params_vec, self.max_steps, self.check_altitude, self.clip_obs, out,
+            self._wind_memo.table, self._wind_slot, self._params_vec, self.max_steps, self.check_altitude,
+            self.clip_obs, out,
         )  # fmt: skip
         row = out[0]
         n = int(state.n[0])
@@ -417,10 +421,16 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict[str, Any]:
-        """Pickle everything except the (unpicklable) window, which is reopened lazily."""
+        """Pickle everything except the window (reopened lazily) and the wind memo (rebuilt empty)."""
         state = self.__dict__.copy()
         state["_window"] = None
+        state["_wind_memo"] = WindMemo(self.max_steps, max_slots=1)
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore a pickled env, with a fresh wind memo."""
+        self.__dict__.update(state)
+        self._wind_slot = self._wind_memo.assign(self._wind_kind, self._wind_coef)
 
     # ------------------------------------------------------------------ state access
     @property

@@ -30,7 +30,9 @@ def _as_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarra
     if array.ndim != len(shape) or any(
         want is not None and have != want for have, want in zip(array.shape, shape, strict=True)
     ):
-        expected = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        expected = (
+            "(" + ", ".join("N" if s is None else str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
+        )
         raise ValueError(f"{name} must have shape {expected}, got {array.shape}")
     bad = ~np.isfinite(array)
     if bad.any():

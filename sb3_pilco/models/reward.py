@@ -171,7 +171,7 @@ class RewardModel(DynamicsGP):
 
     @property
     def rewards(self) -> torch.Tensor:
-        """``N`` raw rewards of the training set (a copy)."""
+        """``N`` raw rewards given at construction or to the last :meth:`set_rewards` (a copy)."""
         return self._rewards.clone()
 
     def transform(self, rewards: ArrayLike) -> torch.Tensor:

@@ -268,11 +268,13 @@ def _fit(
         return stats
     input_std = safe_std(model.inputs, "input", warn=False)
     start = [p.detach().clone() for p in params]
+    perturbed = {id(p) for p in model.per_output_parameters()}  # restarts move hyperparameters only
     best_loss, best = math.inf, start
     for restart in range(n_restarts + 1):
         with torch.no_grad():
             for param, value in zip(params, start, strict=True):
-                noise = torch.randn(value.shape, dtype=DTYPE, generator=generator) if restart else 0.0
+                jump = restart > 0 and id(param) in perturbed
+                noise = torch.randn(value.shape, dtype=DTYPE, generator=generator) if jump else 0.0
                 param.copy_(value + restart_scale * noise)
         try:
             iterations, evaluations = _run_lbfgs(model, params, input_std, max_iter)

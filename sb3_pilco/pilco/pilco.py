@@ -206,6 +206,8 @@ class PILCO(BaseAlgorithm):
         device: torch.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
+        if env is None and _init_setup_model:
+            raise ValueError("PILCO needs an environment (env=None is only valid inside PILCO.load)")
         super().__init__(
             policy=policy,
             env=env,
@@ -262,11 +264,16 @@ class PILCO(BaseAlgorithm):
         self.start_var_floor = float(start_var_floor)
         self.n_threads = n_threads
         self.log_figures = bool(log_figures)
-        self.angle_indices = self._find_angle_indices(angle_indices)
+        # ``load`` constructs with env=None and then restores every attribute below from the zip
+        loading = self.env is None and not _init_setup_model
+        self.angle_indices = tuple(angle_indices or ()) if loading else self._find_angle_indices(angle_indices)
 
         # The data set (numpy, saved in the zip's JSON part; spec/sb3_contract.md §1.11).
-        assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
-        obs_dim, act_dim = self.observation_space.shape[0], self.action_space.shape[0]
+        if loading:
+            obs_dim = act_dim = 0
+        else:
+            assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
+            obs_dim, act_dim = self.observation_space.shape[0], self.action_space.shape[0]
         self.data_obs = np.zeros((0, obs_dim))
         self.data_actions = np.zeros((0, act_dim))
         self.data_next_obs = np.zeros((0, obs_dim))
@@ -468,17 +475,15 @@ class PILCO(BaseAlgorithm):
         return self._known_cost
 
     def _make_saturating_cost(self) -> CostBlock:
-        from sb3_pilco.costs import saturating_cost_moments
+        """``SaturatingCost(target, width)``: ``1 − exp(−‖x − target‖²/(2 width²))`` (report eq. 28)."""
+        from sb3_pilco.costs import SaturatingCost
 
         dim = self.observation_space.shape[0]  # type: ignore[index]
         target = torch.as_tensor(self.cost_kwargs.get("target", np.zeros(dim)), dtype=DTYPE).reshape(dim)
-        width = float(self.cost_kwargs.get("width", 1.0))
-        weight = torch.eye(dim, dtype=DTYPE) / width**2
-
-        def saturating(mean: torch.Tensor, cov: torch.Tensor) -> GaussianMoments:
-            return saturating_cost_moments(mean, cov, target=target, weight=weight)
-
-        return saturating
+        weight = self.cost_kwargs.get("weight")
+        weight = None if weight is None else torch.as_tensor(weight, dtype=DTYPE)
+        cost = SaturatingCost(target, weight, width=float(self.cost_kwargs.get("width", 1.0)))
+        return cost.moments
 
     def _real_cost(self, flight: _Flight) -> np.ndarray:
         """Cost of each observed state x_1..x_T of a flight, with the cost that planning predicts."""
@@ -800,11 +805,12 @@ class PILCO(BaseAlgorithm):
         return rollout(
             mean0,
             cov0,
-            policy=self.policy.moments,
+            policy=self.policy,
             dynamics=self.dynamics.posterior(),  # type: ignore[operator]
             cost=self._cost_block(),
             horizon=int(horizon or self._planned_horizon),
             checkpoint=checkpoint,
+            angle_indices=self.angle_indices,
         )
 
     @property

@@ -19,7 +19,7 @@ the units the dynamics GP is trained on. This is the alternative to ``squash_out
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -39,16 +39,16 @@ def torch_dtype(dtype: np.dtype | type | None) -> torch.dtype:
 
 
 def _trig_augment(state: torch.Tensor, angle_indices: Sequence[int]) -> torch.Tensor:
-    """Append ``[sin θ_i, cos θ_i]`` (interleaved, sin first, as ``util/gTrig.m``) for each angle index.
+    """The policy input at a point: the non-angle entries, then ``[sin θ_1, cos θ_1, ...]``.
 
-    :param state: ``(..., D)`` state.
-    :return: ``(..., D + 2·len(angle_indices))``.
+    The layout of :func:`sb3_pilco.moment_matching.trig.trig_augment`, which ``propagate`` feeds to the policy
+    (pilco-matlab's ``poli``): ``(..., D) -> (..., D + len(angle_indices))``.
     """
     if not angle_indices:
         return state
-    angles = state[..., list(angle_indices)]
-    trig = torch.stack((torch.sin(angles), torch.cos(angles)), dim=-1).flatten(-2)
-    return torch.cat((state, trig), dim=-1)
+    from sb3_pilco.moment_matching.trig import trig_augment
+
+    return trig_augment(state, angle_indices)
 
 
 class PILCOPolicy(BasePolicy):
@@ -62,8 +62,8 @@ class PILCOPolicy(BasePolicy):
         (default 100, as pmediano/helicopterRL's commented-out RBF), ``init_mean`` ``(D',)`` and ``init_cov``
         ``(D', D')`` (centres are drawn from ``N(init_mean, init_cov)``; PILCO resets them from the estimated
         start distribution before the first policy optimisation).
-    :param angle_indices: state indices that are angles; the policy input is then
-        ``[x, sin x_a, cos x_a, ...]`` (``D' = D + 2·len(angle_indices)``), as in ``base/propagate.m``.
+    :param angle_indices: state indices that are angles; the policy input is then the non-angle entries
+        followed by ``[sin θ_1, cos θ_1, ...]`` (``D' = D + len(angle_indices)``), as in ``base/propagate.m``.
     :param trapezoid: ``True`` for the trapezoid squash gSat, ``False`` for the plain sine gSin.
     :param normalize_images: unused (PILCO rejects images); kept for SB3's constructor protocol.
     """
@@ -92,7 +92,7 @@ class PILCOPolicy(BasePolicy):
         self.angle_indices = tuple(int(i) for i in angle_indices)
         self.trapezoid = bool(trapezoid)
         self.state_dim = int(observation_space.shape[0])
-        self.input_dim = self.state_dim + 2 * len(self.angle_indices)
+        self.input_dim = self.state_dim + len(self.angle_indices)
         self.action_dim = int(action_space.shape[0])
         self.controller = self._make_controller(self.controller_kwargs)
 
@@ -135,12 +135,17 @@ class PILCOPolicy(BasePolicy):
             mean = torch.as_tensor(init_mean, dtype=DTYPE)
             cov = torch.as_tensor(init_cov, dtype=DTYPE)
             if self.angle_indices:
-                extra = 2 * len(self.angle_indices)
-                mean = _trig_augment(mean, self.angle_indices)
-                big = torch.eye(self.input_dim, dtype=DTYPE) * 1e-4
-                big[: self.state_dim, : self.state_dim] = cov
-                big[self.state_dim :, self.state_dim :] += torch.eye(extra, dtype=DTYPE) * 0.1
-                cov = big
+                # moments of the augmented input [x without angles, sin θ, cos θ] (gTrig)
+                from sb3_pilco.moment_matching.trig import trig_moments
+
+                keep = [i for i in range(self.state_dim) if i not in self.angle_indices]
+                trig = trig_moments(mean, cov, indices=list(self.angle_indices))
+                cross = cov @ trig.cross
+                mean = torch.cat((mean[keep], trig.mean))
+                top = torch.cat((cov[keep][:, keep], cross[keep]), dim=1)
+                bottom = torch.cat((cross[keep].T, trig.cov), dim=1)
+                cov = torch.cat((top, bottom), dim=0)
+                cov = 0.5 * (cov + cov.T) + 1e-8 * torch.eye(self.input_dim, dtype=DTYPE)
             kwargs["init_mean"] = mean
             kwargs["init_cov"] = cov
         self.controller = self._make_controller(kwargs)
@@ -175,6 +180,14 @@ class PILCOPolicy(BasePolicy):
         """
         action = self.forward(observation)
         return action.to(torch_dtype(self.action_space.dtype))
+
+    def moments_fn(self) -> Callable[[torch.Tensor, torch.Tensor], GaussianMoments]:
+        """The planning block with the parameter-only work (e.g. the RBF solve for β) done once, now.
+
+        ``sb3_pilco.moment_matching.as_block`` uses it, so one objective evaluation solves once, not per step.
+        """
+        moments_fn = getattr(self.controller, "moments_fn", None)
+        return moments_fn() if moments_fn is not None else self.controller.moments
 
     def moments(self, mean: torch.Tensor, cov: torch.Tensor) -> GaussianMoments:
         """Moment-matched squashed action for a Gaussian policy input (a planning block).

@@ -110,10 +110,10 @@ def sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
         "sac-default",
         "ppo-default",
         "--budget",
-        "sac=300",
+        "sac=200",
         "ppo=256",
         "--eval-every",
-        "sac=150",
+        "sac=100",
         "ppo=128",
         "--algo-kwargs",
         'ppo-default={"n_steps": 128}',
@@ -136,9 +136,9 @@ def test_weak_baseline_flies_full_flights_without_training(sweep: Path) -> None:
 
 def test_sb3_runs_respect_budget_and_log_episodes(sweep: Path) -> None:
     sac = _record(sweep, "sac-default_mdp0_seed0")
-    assert sac["total"]["env_steps"] == 300
+    assert sac["total"]["env_steps"] == 200
     assert sac["total"]["episodes"] >= 1 and sac["training_episodes"]
-    assert [p["env_steps"] for p in sac["curve"]][:3] == [0, 150, 300]
+    assert [p["env_steps"] for p in sac["curve"]][:3] == [0, 100, 200]
     ppo = _record(sweep, "ppo-default_mdp0_seed0")
     assert ppo["settings"]["n_steps"] == 128 and ppo["total"]["env_steps"] == 256
 

@@ -157,5 +157,9 @@ def test_bad_settings(settings, match):
 
 
 def test_bad_policy_kwargs():
-    with pytest.raises(ValueError, match="controller must be"):
+    with pytest.raises(ValueError, match="always uses the 'linear' controller"):
         PILCO("LinearPolicy", ToyEnv(), policy_kwargs=dict(controller="mlp"), **TINY)
+    from sb3_pilco import PILCOPolicy
+
+    with pytest.raises(ValueError, match="controller must be 'rbf' or 'linear'"):
+        PILCO(PILCOPolicy, ToyEnv(), policy_kwargs=dict(controller="mlp"), **TINY)

@@ -54,7 +54,7 @@ def test_save_load_round_trip(tmp_path, policy, cost):
     assert model._gp_kind == "sparse"
     obs = observations()
     actions, _ = model.predict(obs, deterministic=True)
-    params = model.get_parameters()
+    params = {name: {k: v.clone() for k, v in state.items()} for name, state in model.get_parameters().items()}
     gp_before = model.dynamics.posterior()
 
     path = tmp_path / "pilco.zip"
@@ -121,7 +121,8 @@ def test_load_without_env_predicts(tmp_path):
 
 def test_set_parameters_errors():
     model = PILCO("LinearPolicy", pendulum(), **settings("LinearPolicy")).learn(total_timesteps=21)
-    params = model.get_parameters()
+    # state dicts share storage with the live parameters: clone them before changing the model
+    params = {name: {k: v.clone() for k, v in state.items()} for name, state in model.get_parameters().items()}
     assert set(params) == {"policy", "dynamics", "reward_model"}
     with pytest.raises(ValueError):
         model.set_parameters({"not_an_object": {}}, exact_match=False)

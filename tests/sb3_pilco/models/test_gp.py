@@ -263,3 +263,50 @@ def test_constant_input_column_warns():
 
 def test_smooth_function_helper_shape():
     assert smooth_function(torch.zeros(4, 2, dtype=DTYPE)).shape == (4, 2)
+
+
+@pytest.mark.parametrize("with_mean", [False, True])
+def test_fast_nlml_matches_gpytorch_value_and_gradient(small_model_data, with_mean):
+    from sb3_pilco.models import RewardModel
+
+    if with_mean:
+        model = RewardModel(small_model_data["x"], -small_model_data["y"][:, 0].abs(), prior_mean="target")
+    else:
+        model = DynamicsGP(small_model_data["x"], small_model_data["y"])
+        model.set_hyperparameters(lengthscales=[[1.0, 1.5, 2.0], [0.7, 1.2, 3.0]], noise_var=[0.01, 0.3])
+    grads = []
+    values = []
+    for via in (False, True):
+        for p in model.per_output_parameters():
+            p.grad = None
+        value = model.negative_log_marginal_likelihood(via_gpytorch=via)
+        (value * torch.arange(1.0, value.shape[0] + 1, dtype=DTYPE)).sum().backward()
+        values.append(value.detach())
+        grads.append(torch.cat([p.grad.flatten() for p in model.per_output_parameters()]))
+    torch.testing.assert_close(values[0], values[1], atol=1e-9, rtol=1e-12)
+    torch.testing.assert_close(grads[0], grads[1], atol=1e-9, rtol=1e-9)
+
+
+def test_fast_nlml_gradcheck(small_model_data):
+    from sb3_pilco.models._exact_nlml import ExactNLML
+
+    x = small_model_data["x"][:12]
+    r = small_model_data["y"][:12].T
+    ls = torch.tensor([[1.0, 1.5, 2.0], [0.7, 1.2, 3.0]], dtype=DTYPE, requires_grad=True)
+    sv = torch.tensor([1.3, 0.8], dtype=DTYPE, requires_grad=True)
+    nv = torch.tensor([0.05, 0.1], dtype=DTYPE, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, b, c: ExactNLML.apply(x, r, a, b, c), (ls, sv, nv))
+
+
+def test_state_dict_and_deepcopy_round_trip(small_model_data):
+    import copy
+
+    model = DynamicsGP(small_model_data["x"], small_model_data["y"])
+    model.set_hyperparameters(lengthscales=[[1.0, 1.5, 2.0], [0.7, 1.2, 3.0]], signal_var=[1.3, 0.8])
+    x_test = small_model_data["x_test"]
+    expected = model.predict(x_test)
+    fresh = DynamicsGP(small_model_data["x"], small_model_data["y"])
+    fresh.posterior()
+    fresh.load_state_dict(model.state_dict())
+    torch.testing.assert_close(fresh.predict(x_test), expected, atol=0, rtol=0)  # the cache noticed the load
+    torch.testing.assert_close(copy.deepcopy(model).predict(x_test), expected, atol=0, rtol=0)

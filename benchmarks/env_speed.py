@@ -1,0 +1,203 @@
+"""Speed of ``HeliCompetition-v0``: the single env and the batched core.
+
+Usage::
+
+    python benchmarks/env_speed.py --out benchmarks/results/env_speed.json
+    python benchmarks/env_speed.py --steps 20000 --batch-sizes 1 64 1024 --repeats 3
+
+Measured (each the best of ``--repeats`` runs, after a warm-up that also triggers numba compilation):
+
+* ``single_env``: control steps per second of ``HeliCompetitionEnv`` flown by the weak baseline for
+  ``--steps`` steps on MDP 0 with noise, including the baseline call and the resets (``unwrapped``; also
+  through ``gym.make`` with its wrappers, and with ``rng="java"``).
+* ``batched_core``: helicopter-steps per second at each batch size B, of the compiled kernel alone
+  (``kernel``: pre-drawn ε), of ``HeliBatch.step`` (``batch_step``: noise draws and output arrays included)
+  and of ``HeliVecEnv.step`` (``vec_env_step``: SB3 semantics, infos and auto-reset included). The
+  weak-baseline actions are computed outside the timed region.
+
+Wall-clock rates and CPU-time rates (``process_time``) are both reported: on a shared machine the CPU-time
+rate is the more stable one. The machine's load average at the start is recorded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import gymnasium as gym
+import numba
+import numpy as np
+
+import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
+from heli_gym.baselines import weak_baseline
+from heli_gym.dynamics.step import OUT_SIZE, step_kernel
+from heli_gym.envs.heli_competition import HeliCompetitionEnv
+from heli_gym.vector import HeliBatch, HeliVecEnv
+
+
+def machine_info() -> dict:
+    """Platform, CPU count, library versions and load."""
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        affinity = None
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "cpus_available": affinity,
+        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "gymnasium": gym.__version__,
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+    }
+
+
+def best_of(repeats: int, run: Callable[[], tuple[float, float, int]]) -> dict:
+    """Run ``run`` (returning wall seconds, CPU seconds, work units) and keep the best rates."""
+    results = [run() for _ in range(repeats)]
+    return {
+        "per_second_wall": max(units / wall for wall, _, units in results),
+        "per_second_cpu": max(units / cpu for _, cpu, units in results if cpu > 0),
+        "units": results[0][2],
+    }
+
+
+def fly_single(env: gym.Env, steps: int) -> tuple[float, float, int]:
+    """``steps`` env steps with the weak baseline, resetting at episode ends; timed as a whole."""
+    obs, _ = env.reset(seed=0)
+    wall, cpu = time.perf_counter(), time.process_time()
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(weak_baseline(obs))
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return time.perf_counter() - wall, time.process_time() - cpu, steps
+
+
+def time_kernel(batch: int, steps: int) -> tuple[float, float, int]:
+    """The bare kernel on ``batch`` helicopters of MDP 0 with pre-drawn ε."""
+    sim = HeliBatch(batch)
+    rng = np.random.default_rng(0)
+    eps = rng.standard_normal((batch, 6))
+    out = np.zeros((batch, OUT_SIZE))
+    state = sim.state
+    wall = cpu = 0.0
+    for _ in range(steps):
+        actions = weak_baseline(out[:, :12])
+        w0, c0 = time.perf_counter(), time.process_time()
+        step_kernel(
+            state.values, state.n, state.crashed, actions, eps, sim.wind_kind, sim.wind_coef,
+            sim._wind_memo.table, sim._wind_slot, sim._params_vec, sim.max_steps, sim.check_altitude,
+            sim.clip_obs, out,
+        )  # fmt: skip
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+    return wall, cpu, batch * steps
+
+
+def time_batch_step(batch: int, steps: int) -> tuple[float, float, int]:
+    """``HeliBatch.step`` (noise draws and output arrays included)."""
+    sim = HeliBatch(batch)
+    sim.reset(seeds=[0] + [None] * (batch - 1))
+    obs = np.zeros((batch, 12))
+    wall = cpu = 0.0
+    for _ in range(steps):
+        actions = weak_baseline(obs)
+        w0, c0 = time.perf_counter(), time.process_time()
+        obs = sim.step(actions).observation
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+    return wall, cpu, batch * steps
+
+
+def time_vec_env(batch: int, steps: int) -> tuple[float, float, int]:
+    """``HeliVecEnv.step`` (SB3 semantics: infos, same-step auto-reset)."""
+    venv = HeliVecEnv(batch)
+    venv.seed(0)
+    obs = venv.reset()
+    wall = cpu = 0.0
+    for _ in range(steps):
+        actions = weak_baseline(obs)
+        w0, c0 = time.perf_counter(), time.process_time()
+        obs, _, _, _ = venv.step(actions)
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+    return wall, cpu, batch * steps
+
+
+def run(steps: int, batch_sizes: list[int], repeats: int) -> dict:
+    """All measurements."""
+    fly_single(HeliCompetitionEnv(), 200)  # warm-up and compilation
+    single = {
+        "unwrapped_numpy_rng": best_of(repeats, lambda: fly_single(HeliCompetitionEnv(mdp=0), steps)),
+        "gym_make_numpy_rng": best_of(
+            repeats, lambda: fly_single(gym.make("HeliCompetition-v0", mdp=0), steps)
+        ),
+        "unwrapped_java_rng": best_of(
+            repeats, lambda: fly_single(HeliCompetitionEnv(mdp=0, rng="java"), steps)
+        ),
+    }
+    batched = {}
+    for batch in batch_sizes:
+        n_steps = max(50, steps // batch)
+        time_kernel(batch, 5)
+        batched[str(batch)] = {
+            "steps": n_steps,
+            "kernel": best_of(repeats, lambda b=batch, s=n_steps: time_kernel(b, s)),
+            "batch_step": best_of(repeats, lambda b=batch, s=n_steps: time_batch_step(b, s)),
+            "vec_env_step": best_of(repeats, lambda b=batch, s=n_steps: time_vec_env(b, s)),
+        }
+    return {"single_env_steps_per_second": single, "batched_core_helicopter_steps_per_second": batched}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Parse the arguments, measure, print a summary and write the JSON file."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=None, help="JSON file to write")
+    parser.add_argument("--steps", type=int, default=20_000, help="single-env steps (default 20000)")
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 1024])
+    parser.add_argument("--repeats", type=int, default=3, help="runs per measurement; the best is kept")
+    args = parser.parse_args(argv)
+    report = {
+        "machine": machine_info(),
+        "settings": {
+            "steps": args.steps,
+            "batch_sizes": args.batch_sizes,
+            "repeats": args.repeats,
+            "mdp": 0,
+            "version": "2009",
+            "noise": True,
+            "controller": "weak_baseline",
+        },
+        "results": run(args.steps, args.batch_sizes, args.repeats),
+    }
+    single = report["results"]["single_env_steps_per_second"]
+    for name, value in single.items():
+        print(
+            f"single env {name:22s} {value['per_second_wall']:12,.0f} steps/s "
+            f"(cpu {value['per_second_cpu']:,.0f})"
+        )
+    for batch, value in report["results"]["batched_core_helicopter_steps_per_second"].items():
+        for name in ("kernel", "batch_step", "vec_env_step"):
+            rate = value[name]
+            print(
+                f"B={batch:>5} {name:13s} {rate['per_second_wall']:14,.0f} heli-steps/s "
+                f"(cpu {rate['per_second_cpu']:,.0f})"
+            )
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.out}")
+    return report
+
+
+if __name__ == "__main__":
+    main()

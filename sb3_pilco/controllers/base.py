@@ -1,0 +1,84 @@
+"""Base class of the PILCO controllers (policies as moment-matching blocks; ``pilco_math.md`` §3(ii)-(iii))."""
+
+from __future__ import annotations
+
+import abc
+import importlib
+from typing import Any
+
+import torch
+from torch import nn
+
+from sb3_pilco.moment_matching.compose import Block
+from sb3_pilco.moment_matching.types import GaussianMoments
+
+
+class Controller(nn.Module, abc.ABC):
+    """A policy ``u = π(x)`` with a point evaluation and a moment-matching block.
+
+    Subclasses hold float64 ``nn.Parameter`` s and implement:
+
+    * ``forward(state (... x D)) -> (... x U)``: the action at a point;
+    * ``moments(mean (... x D), cov (... x D x D)) -> GaussianMoments`` with ``mean (... x U)``,
+      ``cov (... x U x U)``, ``cross (... x D x U)``;
+    * ``init_kwargs() -> dict``: constructor arguments, so ``type(c)(**c.init_kwargs())`` rebuilds the
+      architecture (then ``load_state_dict`` restores the parameters).
+
+    The plain controllers (linear, RBF) are *unsquashed*; :class:`SquashedController` wraps one into an
+    action bounded by ``[low, high]``.
+
+    :param state_dim: D, the size of the policy input.
+    :param action_dim: U, the size of the action.
+    """
+
+    def __init__(self, state_dim: int, action_dim: int) -> None:
+        super().__init__()
+        if int(state_dim) < 1 or int(action_dim) < 1:
+            raise ValueError(f"state_dim and action_dim must be >= 1, got {state_dim}, {action_dim}")
+        self.state_dim = int(state_dim)
+        self.action_dim = int(action_dim)
+
+    @abc.abstractmethod
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        """Action at a point: ``(... x D) -> (... x U)``."""
+
+    @abc.abstractmethod
+    def moments(self, mean: torch.Tensor, cov: torch.Tensor) -> GaussianMoments:
+        """Moments of the action for a Gaussian state."""
+
+    @abc.abstractmethod
+    def init_kwargs(self) -> dict[str, Any]:
+        """Constructor keyword arguments (plain Python values) that rebuild this controller."""
+
+    def moments_fn(self) -> Block:
+        """A block equal to :meth:`moments`, with the work that depends only on the parameters done now.
+
+        Call it once per objective evaluation (e.g. at the start of a rollout) and reuse the block for
+        every time step; call it again after the parameters change.
+        """
+        return self.moments
+
+    def spec(self) -> dict[str, Any]:
+        """``{"class": "module:QualName", "kwargs": init_kwargs()}``, see :func:`controller_from_spec`."""
+        cls = type(self)
+        return {"class": f"{cls.__module__}:{cls.__qualname__}", "kwargs": self.init_kwargs()}
+
+    def extra_repr(self) -> str:
+        return f"state_dim={self.state_dim}, action_dim={self.action_dim}"
+
+
+def controller_from_spec(spec: dict[str, Any]) -> Controller:
+    """Rebuild a controller (with freshly initialised parameters) from :meth:`Controller.spec`.
+
+    :raises ValueError: if the spec does not name a :class:`Controller` subclass.
+    """
+    try:
+        module_name, qualname = spec["class"].split(":")
+        obj: Any = importlib.import_module(module_name)
+        for part in qualname.split("."):
+            obj = getattr(obj, part)
+    except (KeyError, ValueError, ImportError, AttributeError) as err:
+        raise ValueError(f"cannot resolve the controller class of spec {spec!r}") from err
+    if not (isinstance(obj, type) and issubclass(obj, Controller)):
+        raise ValueError(f"{spec['class']} is not a Controller subclass")
+    return obj(**spec.get("kwargs", {}))

@@ -1,0 +1,75 @@
+"""End-to-end: PILCO learns to fly HeliCompetition-v0 (MDP 0) longer than random actions within 3 trials.
+
+Random actions crash the helicopter in about 3 steps (0.3 s). After 100 random transitions, three trials with
+the growing horizon H = 5, 10, 15 must give a third flight that is clearly longer. The budgets are cut so the
+test takes about a minute on 2 cores; the full learning runs are ``examples/fly_helicopter.py``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.callbacks import BaseCallback
+
+heli_gym = pytest.importorskip("heli_gym")
+
+from sb3_pilco import PILCO  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
+
+
+class TrialLengths(BaseCallback):
+    def __init__(self) -> None:
+        super().__init__()
+        self.lengths: list[int] = []
+
+    def _on_step(self) -> bool:
+        if self.locals["phase"] == "trial" and bool(self.locals["dones"][0]):
+            self.lengths.append(int(self.locals["episode_length"]))
+        return True
+
+
+def random_flight_lengths(n: int = 200, seed: int = 0) -> np.ndarray:
+    env = gym.make("HeliCompetition-v0", mdp=0)
+    env.action_space.seed(seed)
+    lengths = []
+    env.reset(seed=seed)
+    for _ in range(n):
+        env.reset()
+        length, done = 0, False
+        while not done:
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            length += 1
+            done = terminated or truncated
+        lengths.append(length)
+    return np.array(lengths)
+
+
+@pytest.mark.parametrize("cost", ["saturating", "reward_model"])
+def test_third_trial_flies_longer_than_random(cost):
+    random_mean = random_flight_lengths().mean()
+    assert 2.0 < random_mean < 5.0  # "crash in about 3 steps"
+    lengths = TrialLengths()
+    model = PILCO(
+        "LinearPolicy",
+        gym.make("HeliCompetition-v0", mdp=0),
+        cost=cost,
+        n_initial_transitions=100,
+        horizon=5,
+        horizon_increment=5,
+        max_new_transitions=100,
+        max_reruns=0,
+        policy_opt_iters=20,
+        gp_train_iters=50,
+        sparse_threshold=None,
+        n_threads=2,
+        seed=0,
+    )
+    model.learn(total_timesteps=101, callback=lengths)
+    while model.n_trials < 3:
+        model.learn(total_timesteps=1, callback=lengths, reset_num_timesteps=False)
+    assert model.n_trials == 3 and len(lengths.lengths) == 3
+    assert model.current_horizon() == 20
+    third = lengths.lengths[2]
+    assert third >= 5 * random_mean, f"trial lengths {lengths.lengths} vs random mean {random_mean:.1f}"

@@ -1,0 +1,227 @@
+"""Contract-test mixins for controllers and costs (after gpytorch's ``base_kernel_test_case.py``).
+
+A concrete test class inherits a mixin and implements the factory (``make_controller`` / ``make_cost``);
+the mixin supplies the tests every implementation must pass: shapes, float64 parameters, symmetric PSD
+covariance, Monte-Carlo agreement (where the block is exact), point-mass consistency, batch = stack,
+gradcheck, bounds, save/load via ``init_kwargs``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch.func import functional_call
+
+from sb3_pilco.controllers import Controller
+from sb3_pilco.moment_matching.types import GaussianMoments
+from tests.support.moments import (
+    assert_moments_close,
+    assert_moments_equal,
+    assert_symmetric_psd,
+    random_gaussian,
+    sample_gaussian,
+)
+
+N_MC = 100_000
+
+
+class _MomentsOf(torch.nn.Module):
+    """Module wrapper so ``functional_call`` can substitute a controller's parameters in ``moments``."""
+
+    def __init__(self, inner: torch.nn.Module) -> None:
+        super().__init__()
+        self.inner = inner
+
+    def forward(self, mean: torch.Tensor, cov: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        out = self.inner.moments(mean, cov)
+        return out.mean, out.cov, out.cross
+
+
+class ControllerContract:
+    """Mixin: every :class:`Controller` must pass these. Set the class attributes in the subclass."""
+
+    state_dim: int = 3
+    action_dim: int = 2
+    #: whether ``moments`` is the exact mean/covariance (else only the structural tests run on it)
+    moments_exact: bool = True
+    #: constant added to the diagonal of the action covariance (the RBF policy jitter)
+    cov_jitter: float = 0.0
+    #: tolerance of ``moments(x, 0).mean`` vs ``forward(x)``
+    point_atol: float = 1e-12
+    #: action bounds ``(low, high)``, or None
+    bounds: tuple[list[float], list[float]] | None = None
+
+    def make_controller(self, generator: torch.Generator) -> Controller:
+        raise NotImplementedError
+
+    def _controller(self, seed: int = 0) -> Controller:
+        return self.make_controller(torch.Generator().manual_seed(seed))
+
+    def test_parameters_are_float64(self) -> None:
+        ctrl = self._controller()
+        params = list(ctrl.parameters())
+        assert params, "a controller must have trainable parameters"
+        assert all(isinstance(p, torch.nn.Parameter) and p.dtype == torch.float64 for p in params)
+
+    def test_dims_and_forward_shape(self) -> None:
+        ctrl = self._controller()
+        assert (ctrl.state_dim, ctrl.action_dim) == (self.state_dim, self.action_dim)
+        x = torch.randn(5, 4, self.state_dim, dtype=torch.float64)
+        assert ctrl(x).shape == (5, 4, self.action_dim)
+        assert ctrl(x[0, 0]).shape == (self.action_dim,)
+
+    def test_moments_shapes_symmetric_psd(self) -> None:
+        ctrl = self._controller()
+        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(1))
+        out = ctrl.moments(mean, cov)
+        assert isinstance(out, GaussianMoments)
+        assert out.mean.shape == (self.action_dim,)
+        assert out.cov.shape == (self.action_dim, self.action_dim)
+        assert out.cross.shape == (self.state_dim, self.action_dim)
+        assert_symmetric_psd(out.cov)
+
+    def test_point_mass_equals_forward(self) -> None:
+        ctrl = self._controller()
+        x = torch.randn(self.state_dim, dtype=torch.float64)
+        out = ctrl.moments(x, torch.zeros(self.state_dim, self.state_dim, dtype=torch.float64))
+        torch.testing.assert_close(out.mean, ctrl(x), rtol=0, atol=self.point_atol)
+
+    def test_cross_at_point_mass_is_jacobian(self) -> None:
+        # Stein: V = E[∂u/∂x]ᵀ, which at a point mass is the Jacobian of forward (up to the policy jitter).
+        ctrl = self._controller()
+        x = torch.randn(self.state_dim, dtype=torch.float64)
+        out = ctrl.moments(x, torch.zeros(self.state_dim, self.state_dim, dtype=torch.float64))
+        jac = torch.autograd.functional.jacobian(lambda s: ctrl(s), x)
+        torch.testing.assert_close(out.cross, jac.T, rtol=0, atol=max(self.point_atol, 1e-10))
+
+    def test_moments_match_monte_carlo(self) -> None:
+        if not self.moments_exact:
+            return
+        gen = torch.Generator().manual_seed(2)
+        ctrl = self._controller()
+        mean, cov = random_gaussian(self.state_dim, gen)
+        out = ctrl.moments(mean, cov)
+        out = GaussianMoments(out.mean, out.cov - self.cov_jitter * torch.eye(self.action_dim, dtype=torch.float64), out.cross)
+        x = sample_gaussian(mean, cov, N_MC, gen)
+        with torch.no_grad():
+            y = ctrl(x)
+        assert_moments_close(out, x, y, cov)
+
+    def test_batch_equals_stack(self) -> None:
+        ctrl = self._controller()
+        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(3), batch=(4,))
+        batched = ctrl.moments(mean, cov)
+        parts = [ctrl.moments(mean[i], cov[i]) for i in range(4)]
+        stacked = GaussianMoments(*(torch.stack([getattr(p, n) for p in parts]) for n in ("mean", "cov", "cross")))
+        assert_moments_equal(batched, stacked)
+
+    def test_moments_fn_equals_moments(self) -> None:
+        ctrl = self._controller()
+        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(4))
+        assert_moments_equal(ctrl.moments_fn()(mean, cov), ctrl.moments(mean, cov), rtol=0, atol=0)
+
+    def test_gradcheck_parameters_and_input(self) -> None:
+        ctrl = self._controller()
+        wrapper = _MomentsOf(ctrl)
+        names = [n for n, _ in wrapper.named_parameters()]
+        values = tuple(p.detach().clone().requires_grad_() for p in wrapper.parameters())
+        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(5))
+        mean.requires_grad_()
+        cov.requires_grad_()
+
+        def fn(m: torch.Tensor, s: torch.Tensor, *params: torch.Tensor) -> tuple[torch.Tensor, ...]:
+            return functional_call(wrapper, dict(zip(names, params, strict=True)), (m, 0.5 * (s + s.mT)))
+
+        assert torch.autograd.gradcheck(fn, (mean, cov, *values))
+
+    def test_init_kwargs_rebuild(self) -> None:
+        ctrl = self._controller()
+        clone = type(ctrl)(**ctrl.init_kwargs())
+        clone.load_state_dict(ctrl.state_dict())
+        x = torch.randn(6, self.state_dim, dtype=torch.float64)
+        torch.testing.assert_close(clone(x), ctrl(x), rtol=0, atol=0)
+        assert clone.init_kwargs() == ctrl.init_kwargs()
+
+    def test_seeded_init_is_reproducible(self) -> None:
+        a, b, c = self._controller(7), self._controller(7), self._controller(8)
+        for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+            torch.testing.assert_close(pa, pb, rtol=0, atol=0)
+        assert any(not torch.equal(pa, pc) for pa, pc in zip(a.parameters(), c.parameters(), strict=True))
+
+    def test_bounds(self) -> None:
+        if self.bounds is None:
+            return
+        low = torch.tensor(self.bounds[0], dtype=torch.float64)
+        high = torch.tensor(self.bounds[1], dtype=torch.float64)
+        ctrl = self._controller()
+        x = 30.0 * torch.randn(2000, self.state_dim, dtype=torch.float64)
+        u = ctrl(x)
+        assert bool(((u >= low) & (u <= high)).all())
+        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(9), batch=(50,), scale=5.0)
+        m = ctrl.moments(10.0 * mean, cov).mean
+        assert bool(((m >= low) & (m <= high)).all())
+
+
+class _CostMoments(torch.nn.Module):
+    def __init__(self, inner: torch.nn.Module) -> None:
+        super().__init__()
+        self.inner = inner
+
+    def forward(self, mean: torch.Tensor, cov: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        out = self.inner.moments(mean, cov)
+        return out.mean, out.cov, out.cross
+
+
+class CostContract:
+    """Mixin for costs: a point value ``forward(x) -> (...)`` and a block ``moments`` with K = 1."""
+
+    state_dim: int = 3
+    #: whether ``moments`` is exact (mean and variance of c(x) for Gaussian x)
+    moments_exact: bool = True
+
+    def make_cost(self) -> torch.nn.Module:
+        raise NotImplementedError
+
+    def test_shapes_and_bounds(self) -> None:
+        cost = self.make_cost()
+        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(0), batch=(7,))
+        out = cost.moments(mean, cov)
+        assert out.mean.shape == (7, 1) and out.cov.shape == (7, 1, 1) and out.cross.shape == (7, self.state_dim, 1)
+        assert bool(((out.mean >= 0) & (out.mean <= 1)).all())
+        assert bool((out.cov >= 0).all())
+        assert cost(mean).shape == (7,)
+
+    def test_point_mass(self) -> None:
+        cost = self.make_cost()
+        x = torch.randn(self.state_dim, dtype=torch.float64)
+        out = cost.moments(x, torch.zeros(self.state_dim, self.state_dim, dtype=torch.float64))
+        torch.testing.assert_close(out.mean[0], cost(x), rtol=0, atol=1e-14)
+        assert out.cov.item() == 0.0
+        jac = torch.autograd.functional.jacobian(cost, x)
+        torch.testing.assert_close(out.cross[:, 0], jac, rtol=0, atol=1e-12)
+
+    def test_moments_match_monte_carlo(self) -> None:
+        if not self.moments_exact:
+            return
+        gen = torch.Generator().manual_seed(1)
+        cost = self.make_cost()
+        mean, cov = random_gaussian(self.state_dim, gen)
+        out = cost.moments(mean, cov)
+        x = sample_gaussian(mean, cov, N_MC, gen)
+        with torch.no_grad():
+            y = cost(x)[:, None]
+        assert_moments_close(out, x, y, cov)
+
+    def test_batch_equals_stack(self) -> None:
+        cost = self.make_cost()
+        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(2), batch=(3,))
+        batched = cost.moments(mean, cov)
+        parts = [cost.moments(mean[i], cov[i]) for i in range(3)]
+        stacked = GaussianMoments(*(torch.stack([getattr(p, n) for p in parts]) for n in ("mean", "cov", "cross")))
+        assert_moments_equal(batched, stacked)
+
+    def test_gradcheck(self) -> None:
+        cost = _CostMoments(self.make_cost())
+        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(3))
+        mean.requires_grad_()
+        cov.requires_grad_()
+        assert torch.autograd.gradcheck(lambda m, s: cost(m, 0.5 * (s + s.mT)), (mean, cov))
