@@ -11,12 +11,14 @@ Measured (each the best of ``--repeats`` runs, after a warm-up that also trigger
   ``--steps`` steps on MDP 0 with noise, including the baseline call and the resets (``unwrapped``; also
   through ``gym.make`` with its wrappers, and with ``rng="java"``).
 * ``batched_core``: helicopter-steps per second at each batch size B, of the compiled kernel alone
-  (``kernel``: pre-drawn ε), of ``HeliBatch.step`` (``batch_step``: noise draws and output arrays included)
-  and of ``HeliVecEnv.step`` (``vec_env_step``: SB3 semantics, infos and auto-reset included). The
+  (``kernel``: one thread, pre-drawn ε; ``kernel_parallel``: the rows over numba's threads), of
+  ``HeliBatch.step`` (``batch_step``: noise draws and output arrays included, one thread) and
+  of ``HeliVecEnv.step`` (``vec_env_step``: SB3 semantics, infos and auto-reset included). The
   weak-baseline actions are computed outside the timed region.
 
 Wall-clock rates and CPU-time rates (``process_time``) are both reported: on a shared machine the CPU-time
-rate is the more stable one. The machine's load average at the start is recorded.
+rate is the more stable one (for the threaded kernel it sums the threads, so its wall rate is the one that
+counts). The machine's load average at the start is recorded.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ import numpy as np
 
 import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
 from heli_gym.baselines import weak_baseline
-from heli_gym.dynamics.step import OUT_SIZE, step_kernel
+from heli_gym.dynamics.step import OUT_SIZE, step_kernel, step_kernel_parallel
 from heli_gym.envs.heli_competition import HeliCompetitionEnv
 from heli_gym.vector import HeliBatch, HeliVecEnv
 
@@ -82,9 +84,10 @@ def fly_single(env: gym.Env, steps: int) -> tuple[float, float, int]:
     return time.perf_counter() - wall, time.process_time() - cpu, steps
 
 
-def time_kernel(batch: int, steps: int) -> tuple[float, float, int]:
-    """The bare kernel on ``batch`` helicopters of MDP 0 with pre-drawn ε."""
-    sim = HeliBatch(batch)
+def time_kernel(batch: int, steps: int, parallel: bool = False) -> tuple[float, float, int]:
+    """The bare kernel (single- or multi-threaded) on ``batch`` helicopters of MDP 0 with pre-drawn ε."""
+    sim = HeliBatch(batch, parallel=parallel)
+    kernel = step_kernel_parallel if parallel else step_kernel
     rng = np.random.default_rng(0)
     eps = rng.standard_normal((batch, 6))
     out = np.zeros((batch, OUT_SIZE))
@@ -93,7 +96,7 @@ def time_kernel(batch: int, steps: int) -> tuple[float, float, int]:
     for _ in range(steps):
         actions = weak_baseline(out[:, :12])
         w0, c0 = time.perf_counter(), time.process_time()
-        step_kernel(
+        kernel(
             state.values, state.n, state.crashed, actions, eps, sim.wind_kind, sim.wind_coef,
             sim._wind_memo.table, sim._wind_slot, sim._params_vec, sim.max_steps, sim.check_altitude,
             sim.clip_obs, out,
@@ -149,9 +152,12 @@ def run(steps: int, batch_sizes: list[int], repeats: int) -> dict:
     for batch in batch_sizes:
         n_steps = max(50, steps // batch)
         time_kernel(batch, 5)
+        time_kernel(batch, 5, parallel=True)
         batched[str(batch)] = {
             "steps": n_steps,
+            "threads": numba.get_num_threads(),
             "kernel": best_of(repeats, lambda b=batch, s=n_steps: time_kernel(b, s)),
+            "kernel_parallel": best_of(repeats, lambda b=batch, s=n_steps: time_kernel(b, s, parallel=True)),
             "batch_step": best_of(repeats, lambda b=batch, s=n_steps: time_batch_step(b, s)),
             "vec_env_step": best_of(repeats, lambda b=batch, s=n_steps: time_vec_env(b, s)),
         }
@@ -186,7 +192,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"(cpu {value['per_second_cpu']:,.0f})"
         )
     for batch, value in report["results"]["batched_core_helicopter_steps_per_second"].items():
-        for name in ("kernel", "batch_step", "vec_env_step"):
+        for name in ("kernel", "kernel_parallel", "batch_step", "vec_env_step"):
             rate = value[name]
             print(
                 f"B={batch:>5} {name:13s} {rate['per_second_wall']:14,.0f} heli-steps/s "

@@ -2,7 +2,8 @@
 
 Usage::
 
-    python examples/fly_helicopter.py                 # MDP 0 -> runs/fly_helicopter/mdp0/{model.zip,flight.gif}
+    python examples/fly_helicopter.py                 # MDP 0 ->
+    runs/fly_helicopter/mdp0/{model.zip,flight.gif}
     python examples/fly_helicopter.py --mdp 4 --seed 1
     python examples/fly_helicopter.py --cost reward_model --policy RBFPolicy
 
@@ -49,7 +50,8 @@ class Args:
     policy: str = "LinearPolicy"
     """``LinearPolicy`` (the 2014 agent's policy) or ``RBFPolicy``/``MlpPolicy`` (the nonlinear one)"""
     cost: str = "saturating"
-    """``saturating`` (known cost around the origin, width 1) or ``reward_model`` (learned, no prior knowledge)"""
+    """``saturating`` (known cost around the origin, width 1) or ``reward_model`` (learned, no prior
+    knowledge)"""
     horizon: int = 5
     """planning horizon of the first policy optimisation (+horizon_increment per optimisation)"""
     horizon_increment: int = 5

@@ -44,7 +44,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from heli_gym.dynamics.params import DEFAULT_PARAMS, HeliParams, params_vector
 from heli_gym.dynamics.state import STATE_FIELDS, HeliState, StateLayout, observation_layout
-from heli_gym.dynamics.step import OUT_OBS, OUT_REWARD, OUT_SIZE, step_kernel
+from heli_gym.dynamics.step import OUT_OBS, OUT_REWARD, OUT_SIZE, step_kernel, step_kernel_parallel
 from heli_gym.dynamics.wind import WindMemo
 from heli_gym.envs.heli_competition import RENDER_MODES, RESET_OPTIONS, RNG_CHOICES
 from heli_gym.envs.utils import check_bool, check_choice, check_positive_int
@@ -103,6 +103,9 @@ class HeliBatch:
     :param clip_obs: clip the observation.
     :param check_altitude: also crash on |D| > 20.
     :param params: model constants; None for the competition's.
+    :param parallel: spread the rows over numba's threads (``numba.set_num_threads`` sets how many); the
+        results are the same bits. It pays off for large ``B`` on otherwise idle cores only: on an
+        oversubscribed machine every step waits for the slowest thread, so it is off by default.
     :raises ValueError: for an invalid option.
     """
 
@@ -120,8 +123,10 @@ class HeliBatch:
         clip_obs: bool = True,
         check_altitude: bool = False,
         params: HeliParams | None = None,
+        parallel: bool = False,
     ) -> None:
         self.num_envs = check_positive_int("num_envs", num_envs)
+        self.parallel = check_bool("parallel", parallel)
         self.version = check_choice("version", version, VERSIONS)
         self.noise = check_bool("noise", noise)
         self.rng = check_choice("rng", rng, RNG_CHOICES)
@@ -174,7 +179,8 @@ class HeliBatch:
                 raise ValueError(f"invalid wind_params for helicopter {row}: {e}") from e
             self.wind_kind[row] = model.kind_code
             self.wind_coef[row] = model.coefficients
-        self._wind_slot = self._wind_memo.assign(self.wind_kind, self.wind_coef)
+        # The threaded kernel needs a memo it only reads, so fill it now (a few ms per distinct wind).
+        self._wind_slot = self._wind_memo.assign(self.wind_kind, self.wind_coef, fill=self.parallel)
 
     def reset(self, rows: np.ndarray | None = None, seeds: Sequence[int | None] | None = None) -> np.ndarray:
         """Put helicopters back into the initial state (§4.5).
@@ -238,7 +244,8 @@ class HeliBatch:
         eps = self._draw_eps()
         out = np.empty((self.num_envs, OUT_SIZE), dtype=np.float64)
         state = self.state
-        step_kernel(
+        kernel = step_kernel_parallel if self.parallel else step_kernel
+        kernel(
             state.values, state.n, state.crashed, act, eps, self.wind_kind, self.wind_coef,
             self._wind_memo.table, self._wind_slot, self._params_vec, self.max_steps, self.check_altitude,
             self.clip_obs, out,
@@ -260,7 +267,7 @@ class HeliVecEnv(VecEnv):
     :param num_envs: ``B`` ≥ 1.
     :param render_mode: None or ``"rgb_array"`` (frames of every helicopter, tiled by SB3's ``render``).
     :param kwargs: the options of :class:`HeliBatch` (``mdp``, ``version``, ``wind_params``, ``noise``,
-        ``rng``, ``carry_noise``, ``max_steps``, ``clip_obs``, ``check_altitude``, ``params``).
+        ``rng``, ``carry_noise``, ``max_steps``, ``clip_obs``, ``check_altitude``, ``params``, ``parallel``).
     :raises ValueError: for an invalid option.
     """
 

@@ -162,16 +162,20 @@ def plot_learning_curves(records: Sequence[dict[str, Any]], mdp: int, path: Path
         return _empty(path, f"no runs on MDP {mdp}")
     fig, (ax_r, ax_t) = plt.subplots(1, 2, figsize=(11, 4.2))
     seen: set[str] = set()
+    limit_s = 0.0
     for record in runs:
-        pts = [p for p in record["curve"] if p["env_steps"] > 0]
-        if not pts:
-            continue
-        steps = [p["env_steps"] for p in pts]
+        pts = [p for p in record["curve"] if p["env_steps"] > 0 and not p.get("final")]
+        final = record["final_eval"]
         label = record["algo"] if record["algo"] not in seen else None
         seen.add(record["algo"])
         color = _color(record["algo"])
+        steps = [p["env_steps"] for p in pts]
         ax_r.plot(steps, [p["return_mean"] for p in pts], "-o", ms=3, color=color, label=label, lw=1.2)
         ax_t.plot(steps, [p["flight_time_mean_s"] for p in pts], "-o", ms=3, color=color, lw=1.2)
+        if final["env_steps"] > 0:  # the final evaluation (``--eval-episodes`` flights) as a star
+            ax_r.plot(final["env_steps"], final["return_mean"], "*", ms=9, color=color)
+            ax_t.plot(final["env_steps"], final["flight_time_mean_s"], "*", ms=9, color=color)
+        limit_s = max(limit_s, record.get("flight_steps", 0) * DT_S)
     if weak is not None:
         ax_r.axhline(weak["return_mean"], ls="--", color="k", lw=1, label="weak baseline")
         ax_t.axhline(weak["flight_time_mean_s"], ls="--", color="k", lw=1)
@@ -179,7 +183,10 @@ def plot_learning_curves(records: Sequence[dict[str, Any]], mdp: int, path: Path
         ax.set_xscale("log")
         ax.set_xlabel("real env steps (log)")
     ax_r.set_yscale("symlog", linthresh=1e3)
-    ax_r.set_ylabel("evaluation return (mean of flights)")
+    if limit_s > 0:
+        ax_t.axhline(limit_s, ls=":", color="0.5", lw=0.8)
+        ax_t.set_ylim(-0.03 * limit_s, 1.08 * limit_s)
+    ax_r.set_ylabel("evaluation return (mean of flights; star: final)")
     ax_t.set_ylabel("evaluation flight time (s)")
     ax_r.legend(fontsize=8)
     fig.suptitle(f"Learning curves on MDP {mdp}", fontsize=10)

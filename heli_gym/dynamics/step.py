@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from heli_gym.dynamics import params as prm
 from heli_gym.dynamics.params import DEFAULT_PARAMS, HeliParams, params_vector
@@ -44,6 +44,7 @@ __all__ = [
     "StepResult",
     "control_step",
     "step_kernel",
+    "step_kernel_parallel",
 ]
 
 OUT_OBS = 0
@@ -287,6 +288,42 @@ def step_kernel(
     if bad >= 0:
         return bad
     for b in range(values.shape[0]):
+        _step_row(
+            values, n, crashed, action, eps, wind_kind, wind_coef, wind_table, wind_slot, p, b,
+            max_steps, check_altitude, clip_obs, out,
+        )  # fmt: skip
+    return -1
+
+
+@njit(cache=True, parallel=True)
+def step_kernel_parallel(
+    values: np.ndarray,
+    n: np.ndarray,
+    crashed: np.ndarray,
+    action: np.ndarray,
+    eps: np.ndarray,
+    wind_kind: np.ndarray,
+    wind_coef: np.ndarray,
+    wind_table: np.ndarray,
+    wind_slot: np.ndarray,
+    p: np.ndarray,
+    max_steps: int,
+    check_altitude: bool,
+    clip_obs: bool,
+    out: np.ndarray,
+) -> int:
+    """:func:`step_kernel` with the rows spread over numba's threads (same row code, same bits).
+
+    Rows are independent, so the result does not depend on the number of threads. The wind memo must be
+    filled beforehand (:meth:`~heli_gym.dynamics.wind.WindMemo.assign` with ``fill=True``), so that the
+    threads only read it. Worth it for large ``B`` only (thread start-up costs some microseconds).
+
+    The arguments and the return value are those of :func:`step_kernel`.
+    """
+    bad = _first_bad_row(action)
+    if bad >= 0:
+        return bad
+    for b in prange(values.shape[0]):
         _step_row(
             values, n, crashed, action, eps, wind_kind, wind_coef, wind_table, wind_slot, p, b,
             max_steps, check_altitude, clip_obs, out,

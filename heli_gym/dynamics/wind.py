@@ -170,24 +170,40 @@ class WindMemo:
         self.max_slots = int(max_slots)
         self.table = np.full((0, self.length, 2), np.nan)
 
-    def assign(self, kinds: np.ndarray, coefs: np.ndarray) -> np.ndarray:
-        """Build fresh (empty) tables for the given rows and return each row's slot.
+    def assign(self, kinds: np.ndarray, coefs: np.ndarray, *, fill: bool = False) -> np.ndarray:
+        """Build fresh tables for the given rows and return each row's slot.
 
         :param kinds: ``(B,)`` wind kind codes.
         :param coefs: ``(B, 2, 4)`` coefficients.
+        :param fill: compute every entry now (about 10⁵ ``sin`` calls per task) instead of on first use; a
+            filled memo is only read by the kernel, as the multi-threaded kernel requires.
         :return: ``(B,)`` int64 slots (−1: not memoised).
         """
         slots = np.full(len(kinds), -1, dtype=np.int64)
         seen: dict[bytes, int] = {}
+        first_row: list[int] = []
         for row in range(len(kinds)):
             if int(kinds[row]) != WIND_SINUSOIDAL:
                 continue
             key = np.ascontiguousarray(coefs[row], dtype=np.float64).tobytes()
             if key not in seen and len(seen) < self.max_slots:
                 seen[key] = len(seen)
+                first_row.append(row)
             slots[row] = seen.get(key, -1)
         self.table = np.full((len(seen), self.length, 2), np.nan)
+        if fill:
+            for slot, row in enumerate(first_row):
+                _fill_memo(self.table, slot, np.ascontiguousarray(coefs[row], dtype=np.float64))
         return slots
+
+
+@njit(cache=True)
+def _fill_memo(table: np.ndarray, slot: int, coef: np.ndarray) -> None:
+    """Compute every tick of ``table[slot]`` (the values :func:`wind_at_cached` would store)."""
+    for m in range(table.shape[1]):
+        north, east = _sinusoid_pair(coef, float(m) / 100.0)
+        table[slot, m, 0] = north
+        table[slot, m, 1] = east
 
 
 @dataclass(frozen=True)

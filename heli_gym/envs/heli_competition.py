@@ -17,7 +17,6 @@ from heli_gym.dynamics.wind import WindMemo, WindModel
 from heli_gym.envs.utils import check_bool, check_choice, check_positive_int
 from heli_gym.noise import java_scramble_seed, java_standard_normals
 from heli_gym.tasks.mdps import VERSIONS, mdp_wind_params, wind_model
-from heli_gym.tasks.reward import REWARD_TERMS
 
 __all__ = ["HeliCompetitionEnv"]
 
@@ -31,14 +30,8 @@ _VEL, _POS, _RATE = _INFO_SLICES["world_vel"], _INFO_SLICES["world_pos"], _INFO_
 _QUAT, _NOISE = _INFO_SLICES["quat"], _INFO_SLICES["noise"]
 _WIND = slice(OUT_WIND, OUT_WIND + 2)
 _OBS = slice(OUT_OBS, OUT_OBS + 12)
-_T0, _T1, _T2, _T3, _T4 = (OUT_TERMS + i for i in range(5))
-assert REWARD_TERMS == (
-    "reward_velocity",
-    "reward_position",
-    "reward_rate",
-    "reward_attitude",
-    "reward_crash",
-)
+# The five reward terms, in the order of heli_gym.tasks.reward.REWARD_TERMS.
+_TERMS = slice(OUT_TERMS, OUT_TERMS + 5)
 
 
 class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -353,7 +346,7 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
         crashed = bool(state.crashed[0])
         truncated = n >= self.max_steps and not crashed
         self._done = crashed or truncated
-        t0, t1, t2, t3, t4 = row[_T0 : _T4 + 1].tolist()
+        t0, t1, t2, t3, t4 = row[_TERMS].tolist()
         reward = float(row[OUT_REWARD])
         info = {
             "world_vel": row[_VEL],

@@ -18,6 +18,8 @@ def _saturating_cost_moments(
     resid = (mean - target)[..., :, None]  # r = m − z, ... x D x 1
     weight = 0.5 * (weight + weight.transpose(-1, -2))
     ws = weight @ cov
+    # expanded, so that linalg.solve never reads a (D, D) right-hand side as a batch of D vectors
+    weight = weight.expand(ws.shape)
     # 1. E[c] = 1 − |I + SW|^{-1/2} exp(−½ rᵀ W (I + SW)⁻¹ r), with W(I+SW)⁻¹ = (I+WS)⁻¹W (symmetric).
     g1 = torch.linalg.solve(eye + ws, weight)
     g1 = 0.5 * (g1 + g1.transpose(-1, -2))

@@ -97,14 +97,13 @@ class RewardModel(DynamicsGP):
         rewards: ArrayLike,
         *,
         r0: float = DEFAULT_R0,
-        transform: Literal["pessimistic", "optimistic"] | Callable[[torch.Tensor, float], torch.Tensor] = (
-            "pessimistic"
-        ),
+        transform: str | Callable[[torch.Tensor, float], torch.Tensor] = "pessimistic",
         prior_mean: Literal["zero", "target"] = "zero",
         noise_floor: float | None = None,
     ) -> None:
         if prior_mean not in ("zero", "target"):
             raise ValueError(f"prior_mean must be 'zero' or 'target', got {prior_mean!r}")
+        transform_name: str
         if isinstance(transform, str):
             if transform not in _TRANSFORMS:
                 raise ValueError(

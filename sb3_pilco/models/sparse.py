@@ -196,12 +196,20 @@ class SparseDynamicsGP(DynamicsGP):
         chol_a = safe_cholesky(symmetrize(a), what="I + V Λ⁻¹ Vᵀ of the FITC model")
         return chol_m, v, lam, chol_a
 
-    def negative_log_marginal_likelihood(self) -> torch.Tensor:
+    def negative_log_marginal_likelihood(self, *, via_gpytorch: bool = False) -> torch.Tensor:
         """``E`` FITC negative log marginal likelihoods ``−log N(y | c, Q_nn + Λ)``, summed over N.
 
         Uses ``log|Q_nn + Λ| = log|Λ| + log|A|`` and
-        ``(Q_nn + Λ)⁻¹ = Λ⁻¹ − Λ⁻¹ Vᵀ A⁻¹ V Λ⁻¹`` (matrix determinant and inversion lemmas). Differentiable.
+        ``(Q_nn + Λ)⁻¹ = Λ⁻¹ − Λ⁻¹ Vᵀ A⁻¹ V Λ⁻¹`` (matrix determinant and inversion lemmas). Differentiable
+        by autograd in the hyperparameters and the inducing inputs.
+
+        :param via_gpytorch: not available for FITC (gpytorch has no FITC marginal likelihood).
+        :raises ValueError: if ``via_gpytorch`` is True.
         """
+        if via_gpytorch:
+            raise ValueError(
+                "the FITC marginal likelihood has no gpytorch counterpart; use via_gpytorch=False"
+            )
         lengthscales, signal_var, noise_var = self._hyperparameters()
         chol_m, v, lam, chol_a = self._fitc_factors(lengthscales, signal_var, noise_var)
         residual = (self._y - self.mean_const).T

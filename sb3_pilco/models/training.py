@@ -42,6 +42,11 @@ from sb3_pilco.models.gp import DynamicsGP
 DEFAULT_NOISE_FRACTION = 0.01
 
 
+#: L-BFGS stopping tolerances on the N-normalised objective (torch's tolerance_grad, tolerance_change).
+_TOLERANCE_GRAD = 1e-5
+_TOLERANCE_CHANGE = 1e-9
+
+
 def hyp_curb_penalty(
     lengthscales: torch.Tensor,
     signal_var: torch.Tensor,
@@ -160,7 +165,7 @@ class _FitStats:
 
 
 class _NonFiniteObjective(ArithmeticError):
-    """Raised inside the L-BFGS closure to abort on NaN/inf (internal)."""
+    """Raised inside the L-BFGS closure to stop it on NaN/inf (internal)."""
 
 
 def _objective(model: DynamicsGP, input_std: torch.Tensor) -> torch.Tensor:
@@ -181,39 +186,53 @@ def _safe_objective(model: DynamicsGP, input_std: torch.Tensor) -> torch.Tensor 
 
 def _run_lbfgs(
     model: DynamicsGP, params: list[torch.nn.Parameter], input_std: torch.Tensor, max_iter: int
-) -> tuple[int, int]:
-    """Minimise the summed objective with L-BFGS (strong Wolfe). Return (iterations, evaluations).
+) -> tuple[int, int, bool]:
+    """Minimise the summed objective with L-BFGS (strong Wolfe).
 
-    :raises _NonFiniteObjective: on NaN/inf or a failed factorisation.
+    On NaN/inf or a failed factorisation the run stops and the best finite point seen is restored.
+
+    :return: ``(iterations, evaluations, ok)``; ``ok`` is False when the run was stopped that way.
     """
     optimizer = torch.optim.LBFGS(
         params,
         lr=1.0,
         max_iter=max_iter,
         max_eval=int(max_iter * 2),
-        tolerance_grad=1e-7,
-        tolerance_change=1e-12,
+        tolerance_grad=_TOLERANCE_GRAD,
+        tolerance_change=_TOLERANCE_CHANGE,
         history_size=50,
         line_search_fn="strong_wolfe",
     )
+    best_loss = math.inf
+    best_params = [p.detach().clone() for p in params]
+    evaluations = 0
 
     def closure() -> torch.Tensor:
+        nonlocal evaluations, best_loss, best_params
         optimizer.zero_grad()
+        evaluations += 1
         value = _safe_objective(model, input_std)
         if value is None:
             raise _NonFiniteObjective
         loss = value.sum()
         loss.backward()
-        for param in params:
-            if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
-                raise _NonFiniteObjective
+        if not all(p.grad is None or bool(torch.isfinite(p.grad).all()) for p in params):
+            raise _NonFiniteObjective
+        if float(loss.detach()) < best_loss:
+            best_loss, best_params = float(loss.detach()), [p.detach().clone() for p in params]
         return loss
 
-    optimizer.step(closure)
+    try:
+        optimizer.step(closure)
+        ok = all(bool(torch.isfinite(p).all()) for p in params)
+    except _NonFiniteObjective:
+        ok = False
+    if not ok:
+        with torch.no_grad():
+            for param, saved in zip(params, best_params, strict=True):
+                param.copy_(saved)
     state = optimizer.state[optimizer.param_groups[0]["params"][0]]
-    if not all(bool(torch.isfinite(p).all()) for p in params):
-        raise _NonFiniteObjective
-    return int(state.get("n_iter", 0)), int(state.get("func_evals", 0))
+    return int(state.get("n_iter", 0)), evaluations, ok
 
 
 def _run_adam(
@@ -276,19 +295,15 @@ def _fit(
                 jump = restart > 0 and id(param) in perturbed
                 noise = torch.randn(value.shape, dtype=DTYPE, generator=generator) if jump else 0.0
                 param.copy_(value + restart_scale * noise)
-        try:
-            iterations, evaluations = _run_lbfgs(model, params, input_std, max_iter)
-            stats.iterations += iterations
-            stats.evaluations += evaluations
-        except _NonFiniteObjective:
-            with torch.no_grad():
-                for param, value in zip(params, start, strict=True):
-                    param.copy_(value)
+        iterations, evaluations, ok = _run_lbfgs(model, params, input_std, max_iter)
+        stats.iterations += iterations
+        stats.evaluations += evaluations
+        if not ok:  # NaN/inf: continue from the best finite point with Adam
             stats.fallback = True
             stats.evaluations += _run_adam(model, params, input_std, adam_steps, adam_lr)
         with torch.no_grad():
-            value = _safe_objective(model, input_std)
-        loss = math.inf if value is None else float(value.sum())
+            final = _safe_objective(model, input_std)
+        loss = math.inf if final is None else float(final.sum())
         if loss < best_loss:
             best_loss, best = loss, [p.detach().clone() for p in params]
     with torch.no_grad():

@@ -11,7 +11,8 @@ class StopTrainingOnFlightLength(BaseCallback):
     """Stop ``learn()`` as soon as a flight of the learned policy lasts at least ``min_length`` steps.
 
     Random initial episodes never count, only trials (flights of a learned policy). The check runs in
-    ``on_step`` on the step that ends the episode, so the whole flight is already recorded; PILCO adds its data
+    ``on_step`` on the step that ends the episode, so the whole flight is already recorded; PILCO adds its
+    data
     and returns. For the helicopter, ``min_length=6000`` stops at the first full 10-minute flight.
 
     :param min_length: episode length (env steps) that counts as success.

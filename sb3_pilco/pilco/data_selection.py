@@ -8,9 +8,11 @@
   density is highest, i.e. where the model is too uncertain or too wrong (report eq. 31).
 
 The NLPD of one observed transition under the GP's predictive ``N(μ, Σ)`` with E independent outputs
-(``Σ = diag(σ²_latent + σ²_noise)``) is ``½ log|2πΣ| + ½ (y − μ)ᵀ Σ⁻¹ (y − μ)``. If the model were right, ``y``
+(``Σ = diag(σ²_latent + σ²_noise)``) is ``½ log|2πΣ| + ½ (y − μ)ᵀ Σ⁻¹ (y − μ)``. If the model were right,
+``y``
 would be a sample of ``N(μ, Σ)`` and the NLPD would be ``½ log|2πΣ| + ½ χ²_E``: its mean ("optimal NLPD",
-report Fig. 24) is ``½ log|2πΣ| + E/2`` and its std ``sqrt(E/2)``; the report estimates the same two numbers by
+report Fig. 24) is ``½ log|2πΣ| + E/2`` and its std ``sqrt(E/2)``; the report estimates the same two numbers
+by
 sampling.
 """
 
@@ -54,7 +56,8 @@ def select_transitions(
         return np.arange(max_new, dtype=np.int64)
     if nlpd is None or len(nlpd) != length:
         raise ValueError(
-            f"'nlpd' selection needs one NLPD value per transition ({length}), got {'none' if nlpd is None else len(nlpd)}"
+            f"'nlpd' selection needs one NLPD value per transition ({length}), got "
+            f"{'none' if nlpd is None else len(nlpd)}"
         )
     values = np.nan_to_num(np.asarray(nlpd, dtype=np.float64), nan=np.inf, posinf=np.inf)
     # stable sort on -NLPD: ties keep the earlier transition (deterministic)

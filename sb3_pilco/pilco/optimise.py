@@ -1,6 +1,7 @@
 """Policy optimisation: L-BFGS with a strong-Wolfe line search on ``J(θ)``, restarting on NaN/inf.
 
-pilco-matlab minimises ``J(θ)`` with ``util/minimize.m`` (BFGS with a line-search budget, ``base/learnPolicy.m``);
+pilco-matlab minimises ``J(θ)`` with ``util/minimize.m`` (BFGS with a line-search budget,
+``base/learnPolicy.m``);
 here ``torch.optim.LBFGS(line_search_fn="strong_wolfe")`` plays that role and the gradient comes from autograd
 through the unrolled moment-matching rollout (``spec/pilco_math.md`` §3(viii)). The parameters are updated in
 place and warm-started by the caller (the policy keeps its parameters between trials).

@@ -71,13 +71,16 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
     if not isinstance(observation_space, spaces.Box):
         raise ValueError(
             f"PILCO needs a Box observation space (a real-valued state vector); got {observation_space}. "
-            "Discrete, Dict, Tuple and other observation spaces are not supported: the GP models continuous states."
+            "Discrete, Dict, Tuple and other observation spaces are not supported: the GP models continuous "
+            "states."
         )
     if is_image_space(observation_space, check_channels=False) or len(observation_space.shape) > 1:
         kind = "image" if is_image_space(observation_space, check_channels=False) else "multi-dimensional"
         raise ValueError(
-            f"PILCO does not support {kind} observations (observation space {observation_space}): its GP dynamics "
-            "model needs a low-dimensional flat state vector. Use a state-based observation, or flatten it with "
+            f"PILCO does not support {kind} observations (observation space {observation_space}): its GP "
+            "dynamics "
+            "model needs a low-dimensional flat state vector. Use a state-based observation, or flatten it "
+            "with "
             "gymnasium.wrappers.FlattenObservation if it is a small array."
         )
     if len(observation_space.shape) != 1 or observation_space.shape[0] < 1:
@@ -86,7 +89,8 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
         )
     if not isinstance(action_space, spaces.Box):
         raise ValueError(
-            f"PILCO needs a continuous Box action space; got {action_space}. Discrete and other action spaces are "
+            f"PILCO needs a continuous Box action space; got {action_space}. Discrete and other action "
+            "spaces are "
             "not supported (the policy is a smooth squashed controller)."
         )
     if len(action_space.shape) != 1:
@@ -94,7 +98,8 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
     if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
         raise ValueError(
             f"PILCO squashes its actions into the action bounds, so the action space must be bounded; got "
-            f"low={action_space.low}, high={action_space.high}. Wrap the env so that its action space has finite "
+            f"low={action_space.low}, high={action_space.high}. Wrap the env so that its action space has "
+            "finite "
             "bounds (e.g. gymnasium.wrappers.RescaleAction on a bounded space, or a custom ActionWrapper)."
         )
 
@@ -120,40 +125,47 @@ class PILCO(BaseAlgorithm):
     :param n_initial_transitions: random transitions collected before the first model fit (pmediano's
         ``n_init = 100``). Random episodes are repeated (with resets) until there are this many.
     :param horizon: planning horizon ``H`` (steps) of the first policy optimisation (pmediano: 5).
-    :param horizon_increment: added to ``H`` before every later policy optimisation (pmediano: +5; report §4.3.2).
+    :param horizon_increment: added to ``H`` before every later policy optimisation (pmediano: +5; report
+        §4.3.2).
     :param max_horizon: cap of the growing horizon.
     :param max_new_transitions: ``ΔN_u``, most transitions one flight adds to the data set (pmediano: 100).
     :param min_trial_length: ``ΔN_l``, shortest flight accepted before re-flying; ``None`` means "the current
         planning horizon" (pmediano re-runs until the trajectory is ≥ H).
-    :param max_reruns: re-flights of the same policy while the flight is shorter than ``ΔN_l``; the last one is
+    :param max_reruns: re-flights of the same policy while the flight is shorter than ``ΔN_l``; the last one
+        is
         accepted whatever its length. Every flight counts as a trial.
     :param keep_short_flights: also add the data of rejected (too short) flights (pmediano aggregates them).
     :param data_selection: ``"first"`` (the first ``ΔN_u`` transitions of a long flight) or ``"nlpd"`` (the
         ``ΔN_u`` transitions with the highest NLPD under the dynamics GP, report §4.4).
     :param cost: ``"reward_model"`` (default; no prior knowledge: a GP learns the transformed reward from the
         states, report §4.1), ``"saturating"`` (the known cost ``1 − exp(−|x − target|²/(2 width²))``,
-        report eq. 28, ``loss/lossSat.m``) or a cost block ``(mean (..., D), cov (..., D, D)) -> GaussianMoments``.
+        report eq. 28, ``loss/lossSat.m``) or a cost block ``(mean (..., D), cov (..., D, D)) ->
+        GaussianMoments``.
     :param cost_transform: reward-to-cost map of the reward model: ``"pessimistic"`` ``C(r) = −exp(r/r0)``
         (report eq. 26: unvisited states get the worst cost) or ``"optimistic"`` ``C(r) = 1 − exp(r/r0)`` for
         rewards ``r ≤ 0`` (report eq. 25, written for the reward magnitude).
     :param reward_scale: ``r0`` of the transform (pmediano: 5).
-    :param cost_kwargs: for ``cost="saturating"``: ``target`` ``(D,)`` (default zeros) and ``width`` (default 1).
+    :param cost_kwargs: for ``cost="saturating"``: ``target`` ``(D,)`` (default zeros) and ``width`` (default
+        1).
     :param gp_train_iters: budget of each GP hyperparameter training (passed to ``train_gp(max_iter=...)``).
     :param policy_opt_iters: L-BFGS iterations per policy optimisation (pmediano: 50 line searches).
-    :param policy_opt_max_evals: most objective evaluations per optimisation (default ``1.25·policy_opt_iters``).
+    :param policy_opt_max_evals: most objective evaluations per optimisation (default
+        ``1.25·policy_opt_iters``).
     :param policy_restarts: restarts after a NaN/inf objective or a failed Cholesky (from the best parameters
         found, perturbed if there were none).
     :param sparse_threshold: switch to the sparse (FITC) dynamics GP when the data set has more than this many
         transitions; ``None`` never switches.
     :param n_inducing: inducing inputs of the sparse GP.
-    :param snr_threshold: per-output signal-to-noise ratio above which the GP training adds noise (report §4.3.1).
+    :param snr_threshold: per-output signal-to-noise ratio above which the GP training adds noise (report
+        §4.3.1).
     :param start_var_floor: variance added to the estimated start covariance (pmediano: ``Σ0 = 1e-4·I``).
     :param angle_indices: observation entries that are angles (trig-augmented); ``None`` reads them from
         ``env.unwrapped.observation_layout.angle_indices`` when the env publishes one, else none.
     :param n_threads: ``torch.set_num_threads`` while learning (restored afterwards); ``None`` leaves it.
     :param log_figures: log the cost and NLPD figures (only when a TensorBoard output is configured).
     :param policy_kwargs: extra arguments of the policy (see :class:`~sb3_pilco.pilco.policies.PILCOPolicy`).
-    :param stats_window_size: episodes averaged in ``rollout/ep_rew_mean`` (small, since PILCO has few episodes;
+    :param stats_window_size: episodes averaged in ``rollout/ep_rew_mean`` (small, since PILCO has few
+        episodes;
         ``spec/sb3_contract.md`` §5.7).
     :param tensorboard_log: TensorBoard log folder (None: no TensorBoard).
     :param verbose: 0 silent, 1 info (the stdout log table), 2 debug.
@@ -266,13 +278,17 @@ class PILCO(BaseAlgorithm):
         self.log_figures = bool(log_figures)
         # ``load`` constructs with env=None and then restores every attribute below from the zip
         loading = self.env is None and not _init_setup_model
-        self.angle_indices = tuple(angle_indices or ()) if loading else self._find_angle_indices(angle_indices)
+        self.angle_indices = (
+            tuple(angle_indices or ()) if loading else self._find_angle_indices(angle_indices)
+        )
 
         # The data set (numpy, saved in the zip's JSON part; spec/sb3_contract.md §1.11).
         if loading:
             obs_dim = act_dim = 0
         else:
-            assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
+            assert isinstance(self.observation_space, spaces.Box) and isinstance(
+                self.action_space, spaces.Box
+            )
             obs_dim, act_dim = self.observation_space.shape[0], self.action_space.shape[0]
         self.data_obs = np.zeros((0, obs_dim))
         self.data_actions = np.zeros((0, act_dim))
@@ -456,7 +472,7 @@ class PILCO(BaseAlgorithm):
     # ------------------------------------------------------------------------------------------------
     # cost
     def _transform_rewards(self, rewards: np.ndarray) -> np.ndarray:
-        """The reward model's target ``C(r)`` for real rewards (float64; exp underflows to 0, never overflows)."""
+        """The reward model's target ``C(r)`` for real rewards (float64; exp underflows, never overflows)."""
         r = np.minimum(np.asarray(rewards, dtype=np.float64), 0.0) / self.reward_scale
         if self.cost_transform == "pessimistic":
             return -np.exp(r)
@@ -606,7 +622,7 @@ class PILCO(BaseAlgorithm):
         return obs, next_obs, reward, done, terminated, keep_going
 
     def _collect_random(self, callback: BaseCallback) -> bool:
-        """Uniform random actions until the data set holds ``n_initial_transitions`` (episodes reset between)."""
+        """Uniform random actions until the data set holds ``n_initial_transitions`` (reset after each)."""
         assert isinstance(self.action_space, spaces.Box)
         self._ensure_episode_start()
         callback.on_rollout_start()
@@ -735,7 +751,8 @@ class PILCO(BaseAlgorithm):
         self._gp_targets = self.dynamics.targets.numpy().copy()  # type: ignore[operator]
         self._record_gp_report(report)
         if sparse:
-            self.logger.record("train/n_inducing", float(self.dynamics.num_inducing))  # type: ignore[arg-type]
+            n_inducing = self.dynamics.num_inducing  # type: ignore[union-attr]
+            self.logger.record("train/n_inducing", float(n_inducing))  # type: ignore[arg-type]
         if self._uses_reward_model:
             states, rewards = self._reward_data(n_rows)
             if self.reward_model is None:
@@ -756,7 +773,7 @@ class PILCO(BaseAlgorithm):
 
     @staticmethod
     def _warm_start_hypers(previous: torch.nn.Module | None, new: torch.nn.Module) -> None:
-        """Exact → sparse switch: start from the exact GP's hyperparameters (MATLAB keeps ``dynmodel.hyp``)."""
+        """Exact → sparse switch: start from the exact GP's hyperparameters (MATLAB keeps the hyps)."""
         if previous is None:
             return
         new.set_hyperparameters(  # type: ignore[operator]
@@ -764,7 +781,7 @@ class PILCO(BaseAlgorithm):
         )
 
     def _record_gp_report(self, report: Any) -> None:
-        """``train/gp_*`` keys: NLML and SNR per output (report §4.3.1), their summaries, the training effort."""
+        """``train/gp_*`` keys: NLML and SNR per output (report §4.3.1), summaries, training effort."""
         for key, value in report.log_dict().items():
             if key != "time/model_fit_s":
                 self.logger.record(key, float(value))

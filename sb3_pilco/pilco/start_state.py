@@ -2,7 +2,8 @@
 
 PILCO predicts a trajectory from one Gaussian start distribution (``spec/pilco_math.md`` §3(viii): one start
 state, ``mu0Sim``/``S0Sim``). It is estimated from the observed first observations of all real episodes, with
-a variance floor so that a deterministic start (the helicopter starts at the origin, ``μ_0 = 0``) still gives a
+a variance floor so that a deterministic start (the helicopter starts at the origin, ``μ_0 = 0``) still gives
+a
 proper Gaussian: pmediano/helicopterRL uses ``Σ_0 = 1e-4·I`` (``spec/pilco_math.md`` §7).
 """
 
@@ -74,9 +75,12 @@ def estimate_start_distribution(
                 f"x[{i}]: start std {start_std[i]:.3g} vs state std {ref[i]:.3g}" for i in idx[:5]
             )
             warnings.warn(
-                f"The environment's initial observations vary a lot ({detail}). PILCO plans from one Gaussian "
-                f"start distribution N(mu0, Sigma0) fitted to them, so the predicted trajectories start wide, the "
-                "expected cost becomes flat in the policy parameters and learning needs more trials. If you can, "
+                f"The environment's initial observations vary a lot ({detail}). PILCO plans from one "
+                "Gaussian "
+                "start distribution N(mu0, Sigma0) fitted to them, so the predicted trajectories start "
+                "wide, the "
+                "expected cost becomes flat in the policy parameters and learning needs more trials. If you "
+                "can, "
                 "make the start state (nearly) fixed, e.g. through reset options.",
                 PILCOInputWarning,
                 stacklevel=3,

@@ -50,6 +50,10 @@ RUN_KEYS = {
     "stopped_because",
 }
 EVAL_KEYS = {"return_mean", "return_std", "length_mean", "length_std", "survival", "n_flights", "env_steps"}
+#: PILCO settings that keep one iteration (model fit, policy optimisation, flight) to a few seconds.
+PILCO_TINY = json.dumps(
+    {"n_initial_transitions": 20, "gp_train_iters": 5, "policy_opt_iters": 3, "horizon": 3, "max_reruns": 0}
+)
 CURVE_KEYS = {"env_steps", "episodes", "experience_s", "wall_s", "return_mean", "return_std", "length_mean"}
 
 
@@ -240,7 +244,9 @@ def test_ray_backend_local_instance(tmp_path: Path, monkeypatch: pytest.MonkeyPa
 
 @pytest.mark.skipif(not _pilco_available(), reason="sb3_pilco.PILCO does not import yet")
 def test_pilco_tiny_budget_and_generalisation(tmp_path: Path) -> None:
-    rc = _run(tmp_path, "--algos", "pilco-linear", "--budget", "pilco=120")
+    rc = _run(
+        tmp_path, "--algos", "pilco-linear", "--budget", "pilco=40", "--algo-kwargs", f"pilco={PILCO_TINY}"
+    )
     record = _record(tmp_path, "pilco-linear_mdp0_seed0")
     assert rc == 0, record.get("error")
     _check_record(record)

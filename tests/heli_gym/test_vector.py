@@ -128,3 +128,19 @@ def test_sb3_ppo_runs_on_vec_env() -> None:
     model.learn(total_timesteps=128)
     action, _ = model.predict(np.zeros(12), deterministic=True)
     assert action.shape == (4,)
+
+
+def test_parallel_kernel_equals_serial_bit_for_bit() -> None:
+    batches = [
+        HeliBatch(300, rng="java", mdp=[i % 10 for i in range(300)], max_steps=30, parallel=flag)
+        for flag in (False, True)
+    ]
+    assert not HeliBatch(300).parallel  # opt-in
+    for batch in batches:
+        batch.reset(seeds=list(range(300)))
+    obs = [np.zeros((300, 12)), np.zeros((300, 12))]
+    for _ in range(35):  # past max_steps: the wind memo falls back to the direct formula
+        results = [batch.step(weak_baseline(o)) for batch, o in zip(batches, obs, strict=True)]
+        np.testing.assert_array_equal(results[0].raw, results[1].raw)
+        obs = [r.observation for r in results]
+    np.testing.assert_array_equal(batches[0].state.values, batches[1].state.values)

@@ -1,4 +1,5 @@
-"""Same seed, same result (sb3-contrib ``tests/test_deterministic.py``): data, policy and actions match exactly."""
+"""Same seed, same result (sb3-contrib ``tests/test_deterministic.py``): data, policy and actions match
+exactly."""
 
 from __future__ import annotations
 
@@ -46,7 +47,9 @@ def test_same_seed_same_result(policy):
     assert rewards_a == rewards_b
     np.testing.assert_array_equal(model_a.data_obs, model_b.data_obs)
     np.testing.assert_array_equal(model_a.data_actions, model_b.data_actions)
-    for (name, a), b in zip(model_a.policy.state_dict().items(), model_b.policy.state_dict().values(), strict=True):
+    for (name, a), b in zip(
+        model_a.policy.state_dict().items(), model_b.policy.state_dict().values(), strict=True
+    ):
         np.testing.assert_array_equal(a.numpy(), b.numpy(), err_msg=name)
 
 

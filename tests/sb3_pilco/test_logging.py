@@ -108,7 +108,11 @@ class RecordingWriter(KVWriter):
 
     def write(self, key_values, key_excluded, step=0):
         self.records.append(
-            {k: v for k, v in key_values.items() if not (key_excluded.get(k) and "tensorboard" in key_excluded[k])}
+            {
+                k: v
+                for k, v in key_values.items()
+                if not (key_excluded.get(k) and "tensorboard" in key_excluded[k])
+            }
         )
 
     def close(self) -> None:
@@ -117,7 +121,9 @@ class RecordingWriter(KVWriter):
 
 def test_scalar_types_and_key_lengths():
     writer = RecordingWriter()
-    model = PILCO("MlpPolicy", pendulum(), policy_kwargs=dict(controller_kwargs=dict(n_basis=4)), **settings())
+    model = PILCO(
+        "MlpPolicy", pendulum(), policy_kwargs=dict(controller_kwargs=dict(n_basis=4)), **settings()
+    )
     model.set_logger(Logger(folder=None, output_formats=[writer]))
     model.learn(total_timesteps=21 + EPISODE)
     keys = set()

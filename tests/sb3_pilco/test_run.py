@@ -146,7 +146,8 @@ def test_continue_learning_and_horizon_schedule():
 
 
 def test_short_flights_are_reflown_and_count_as_trials():
-    # every Pendulum flight lasts EPISODE steps < min_trial_length, so each policy is flown 1 + max_reruns times
+    # every Pendulum flight lasts EPISODE steps < min_trial_length, so each policy is flown 1 + max_reruns
+    # times
     model = PILCO("LinearPolicy", pendulum(), **linear_tiny(min_trial_length=100, max_reruns=2))
     model.learn(total_timesteps=21)
     assert model.n_policy_optimisations == 1
@@ -264,7 +265,9 @@ def test_predict_float64_action_space_and_bounds():
             return np.asarray(action, dtype=np.float32) - 1.0
 
     env = Shifted(pendulum())
-    model = PILCO("LinearPolicy", env, **linear_tiny(policy_kwargs=dict(controller_kwargs=dict(init_std=10.0))))
+    model = PILCO(
+        "LinearPolicy", env, **linear_tiny(policy_kwargs=dict(controller_kwargs=dict(init_std=10.0)))
+    )
     obs = np.stack([env.observation_space.sample() for _ in range(200)])
     actions, _ = model.predict(obs)
     assert actions.dtype == np.float64

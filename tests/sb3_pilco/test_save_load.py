@@ -54,7 +54,9 @@ def test_save_load_round_trip(tmp_path, policy, cost):
     assert model._gp_kind == "sparse"
     obs = observations()
     actions, _ = model.predict(obs, deterministic=True)
-    params = {name: {k: v.clone() for k, v in state.items()} for name, state in model.get_parameters().items()}
+    params = {
+        name: {k: v.clone() for k, v in state.items()} for name, state in model.get_parameters().items()
+    }
     gp_before = model.dynamics.posterior()
 
     path = tmp_path / "pilco.zip"
@@ -83,7 +85,9 @@ def test_save_load_round_trip(tmp_path, policy, cost):
         # the GP is rebuilt with the same data and hyperparameters: the same posterior
         gp_after = loaded.dynamics.posterior()
         for field in ("inputs", "beta", "lengthscales", "signal_var", "noise_var"):
-            torch.testing.assert_close(getattr(gp_after, field), getattr(gp_before, field), rtol=1e-10, atol=1e-12)
+            torch.testing.assert_close(
+                getattr(gp_after, field), getattr(gp_before, field), rtol=1e-10, atol=1e-12
+            )
 
     # learning continues where it stopped
     steps, trials = loaded.num_timesteps, loaded.n_trials
@@ -122,7 +126,9 @@ def test_load_without_env_predicts(tmp_path):
 def test_set_parameters_errors():
     model = PILCO("LinearPolicy", pendulum(), **settings("LinearPolicy")).learn(total_timesteps=21)
     # state dicts share storage with the live parameters: clone them before changing the model
-    params = {name: {k: v.clone() for k, v in state.items()} for name, state in model.get_parameters().items()}
+    params = {
+        name: {k: v.clone() for k, v in state.items()} for name, state in model.get_parameters().items()
+    }
     assert set(params) == {"policy", "dynamics", "reward_model"}
     with pytest.raises(ValueError):
         model.set_parameters({"not_an_object": {}}, exact_match=False)

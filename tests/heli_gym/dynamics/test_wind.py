@@ -90,6 +90,11 @@ def test_memo_equals_direct_bit_for_bit() -> None:
                     direct = wind_at(kinds[row], coefs[row], n, k)
                     assert wind_at_cached(kinds[row], coefs[row], n, k, memo.table, slots[row]) == direct
     assert kinds[0] == WIND_SINUSOIDAL
+    filled = WindMemo(max_steps=60, max_slots=2)
+    assert filled.assign(kinds, coefs, fill=True).tolist() == [0, 1, 1, -1]
+    visited = ~np.isnan(memo.table)  # the lazy memo holds the ticks that occurred
+    assert visited.mean() > 0.9 and not np.isnan(filled.table).any()
+    np.testing.assert_array_equal(filled.table[visited], memo.table[visited])
 
 
 def test_invalid_kind() -> None:

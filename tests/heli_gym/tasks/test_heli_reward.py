@@ -62,3 +62,14 @@ def test_crash_reward_terms() -> None:
         _, reward, terminated, _, info = env.step(np.zeros(4))
     assert terminated and info["reward_crash"] == reward
     assert all(info[k] == 0.0 for k in REWARD_TERMS[:4])
+
+
+def test_info_terms_match_their_names() -> None:
+    env = HeliCompetitionEnv(mdp=3)
+    env.reset(seed=0)
+    for _ in range(5):
+        _, reward, _, _, info = env.step(np.array([0.1, -0.1, 0.05, 0.3]))
+    assert info["reward_velocity"] == -float(np.sum(info["world_vel"] ** 2))
+    assert info["reward_position"] == -float(np.sum(info["world_pos"] ** 2))
+    assert info["reward_rate"] == -float(np.sum(info["rates"] ** 2))
+    assert info["reward_attitude"] == -float(np.sum(info["quat"][:3] ** 2))

@@ -184,7 +184,7 @@ def test_reinitialize(small_model_data, generator):
 
 def test_adam_fallback_when_lbfgs_fails(small_model_data, generator, monkeypatch):
     def failing_lbfgs(*args, **kwargs):
-        raise training._NonFiniteObjective
+        return 0, 1, False  # as if the first evaluation had been NaN
 
     monkeypatch.setattr(training, "_run_lbfgs", failing_lbfgs)
     model = DynamicsGP(small_model_data["x"], small_model_data["y"])
@@ -192,6 +192,27 @@ def test_adam_fallback_when_lbfgs_fails(small_model_data, generator, monkeypatch
     report = train_gp(model, adam_steps=150, generator=generator)
     assert report.fallback.all() and bool((report.evaluations >= 150).all())
     assert bool((torch.as_tensor(report.nlml) < start).all())
+
+
+def test_lbfgs_stops_on_nan_and_restores_best_point(small_model_data, monkeypatch):
+    model = DynamicsGP(small_model_data["x"], small_model_data["y"])
+    std = model.inputs.std(0)
+    calls = {"n": 0}
+    original = training._objective
+
+    def flaky_objective(m, s):
+        calls["n"] += 1
+        value = original(m, s)
+        return value * float("nan") if calls["n"] == 4 else value
+
+    monkeypatch.setattr(training, "_objective", flaky_objective)
+    params = model.per_output_parameters()
+    iterations, evaluations, ok = training._run_lbfgs(model, params, std, 50)
+    assert not ok and evaluations == 4
+    monkeypatch.setattr(training, "_objective", original)
+    value = training._objective(model, std)
+    assert bool(torch.isfinite(value).all())
+    assert bool(torch.isfinite(torch.cat([p.detach().flatten() for p in params])).all())
 
 
 def test_restarts_keep_the_best(small_model_data):

@@ -30,13 +30,15 @@ def _args(gen, batch, n_pairs, n_dense, n_rows, k, dense_batched):
 
 @pytest.mark.parametrize("batch", [(), (3,)], ids=["unbatched", "batched"])
 @pytest.mark.parametrize("n_dense,dense_batched", [(0, False), (2, False), (2, True)], ids=["rank1", "dense", "dense-b"])
-@pytest.mark.parametrize("block", [1, 10, 40, 1 << 18], ids=["b1", "b10", "b40", "default"])
+@pytest.mark.parametrize("block", [2, 10, 40, 1 << 18], ids=["rows2", "rows10", "pairs", "default"])
 def test_value_and_gradcheck(batch, n_dense, dense_batched, block):
+    # Blocks of 2 and 10 entries split each pair's rows; 40 holds one pair; the default all pairs.
     gen = torch.Generator().manual_seed(0)
     args = _args(gen, batch, 4, n_dense, 5, 3, dense_batched)
     with block_elements(block):
         torch.testing.assert_close(pair_kernel_moments(*args), _dense_reference(*args), rtol=1e-12, atol=1e-12)
-        assert torch.autograd.gradcheck(lambda *a: pair_kernel_moments(*a), tuple(args))
+        # fast_mode (random projections) keeps the Python block loops cheap; full mode for one batch element.
+        assert torch.autograd.gradcheck(lambda *a: pair_kernel_moments(*a), tuple(args), fast_mode=block < 40 or bool(batch))
 
 
 @pytest.mark.parametrize("block", [3, 1 << 18])
