@@ -16,9 +16,11 @@ Measured (each the best of ``--repeats`` runs, after a warm-up that also trigger
   of ``HeliVecEnv.step`` (``vec_env_step``: SB3 semantics, infos and auto-reset included). The
   weak-baseline actions are computed outside the timed region.
 
-Wall-clock rates and CPU-time rates (``process_time``) are both reported: on a shared machine the CPU-time
-rate is the more stable one (for the threaded kernel it sums the threads, so its wall rate is the one that
-counts). The machine's load average at the start is recorded.
+Three rates per measurement, each the best over the repeats: wall clock over the whole run, CPU time
+(``process_time``) over the whole run, and the fastest single burst (about 500 env steps or 4096
+helicopter-steps), which estimates the uncontended speed on a busy machine. On a shared machine the CPU-time
+rate is more stable than the wall rate (for the threaded kernel it sums the threads, so its wall rate is the
+one that counts). The machine's load average at the start is recorded.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import platform
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
@@ -63,77 +66,111 @@ def machine_info() -> dict:
     }
 
 
-def best_of(repeats: int, run: Callable[[], tuple[float, float, int]]) -> dict:
-    """Run ``run`` (returning wall seconds, CPU seconds, work units) and keep the best rates."""
-    results = [run() for _ in range(repeats)]
+@dataclass
+class Timing:
+    """Durations of consecutive bursts of work.
+
+    :param walls: wall-clock seconds of each burst.
+    :param cpu: CPU seconds of all bursts together.
+    :param units_per_burst: work units (steps or helicopter-steps) in one burst.
+    """
+
+    walls: list[float] = field(default_factory=list)
+    cpu: float = 0.0
+    units_per_burst: int = 0
+
+
+def summarise(timings: list[Timing]) -> dict:
+    """Rates over the repeats: the best whole-run wall and CPU rates, and the best single burst.
+
+    The best-burst rate estimates the uncontended speed on a busy machine (other processes delay some
+    bursts, never speed one up).
+    """
+    whole_wall = max(t.units_per_burst * len(t.walls) / sum(t.walls) for t in timings)
+    whole_cpu = max(t.units_per_burst * len(t.walls) / t.cpu for t in timings if t.cpu > 0)
+    best_burst = max(t.units_per_burst / min(t.walls) for t in timings)
     return {
-        "per_second_wall": max(units / wall for wall, _, units in results),
-        "per_second_cpu": max(units / cpu for _, cpu, units in results if cpu > 0),
-        "units": results[0][2],
+        "per_second_wall": whole_wall,
+        "per_second_cpu": whole_cpu,
+        "per_second_best_burst": best_burst,
+        "units_per_run": timings[0].units_per_burst * len(timings[0].walls),
+        "units_per_burst": timings[0].units_per_burst,
     }
 
 
-def fly_single(env: gym.Env, steps: int) -> tuple[float, float, int]:
-    """``steps`` env steps with the weak baseline, resetting at episode ends; timed as a whole."""
+def fly_single(env: gym.Env, steps: int, burst: int = 500) -> Timing:
+    """``steps`` env steps with the weak baseline (the baseline call and the resets are timed too)."""
     obs, _ = env.reset(seed=0)
-    wall, cpu = time.perf_counter(), time.process_time()
-    for _ in range(steps):
-        obs, _, terminated, truncated, _ = env.step(weak_baseline(obs))
-        if terminated or truncated:
-            obs, _ = env.reset()
-    return time.perf_counter() - wall, time.process_time() - cpu, steps
+    timing = Timing(units_per_burst=burst)
+    cpu = time.process_time()
+    for _ in range(steps // burst):
+        wall = time.perf_counter()
+        for _ in range(burst):
+            obs, _, terminated, truncated, _ = env.step(weak_baseline(obs))
+            if terminated or truncated:
+                obs, _ = env.reset()
+        timing.walls.append(time.perf_counter() - wall)
+    timing.cpu = time.process_time() - cpu
+    return timing
 
 
-def time_kernel(batch: int, steps: int, parallel: bool = False) -> tuple[float, float, int]:
+def _time_calls(batch: int, steps: int, call: Callable[[np.ndarray], np.ndarray]) -> Timing:
+    """Time ``steps`` calls of ``call(actions) -> obs``, in bursts of about 4096 helicopter-steps.
+
+    The weak-baseline actions are computed between the timed calls.
+    """
+    burst = max(1, 4096 // batch)
+    timing = Timing(units_per_burst=batch * burst)
+    obs = np.zeros((batch, 12))
+    for _ in range(max(1, steps // burst)):
+        elapsed = 0.0
+        for _ in range(burst):
+            actions = weak_baseline(obs)
+            wall, cpu = time.perf_counter(), time.process_time()
+            obs = call(actions)
+            elapsed += time.perf_counter() - wall
+            timing.cpu += time.process_time() - cpu
+        timing.walls.append(elapsed)
+    return timing
+
+
+def time_kernel(batch: int, steps: int, parallel: bool = False) -> Timing:
     """The bare kernel (single- or multi-threaded) on ``batch`` helicopters of MDP 0 with pre-drawn ε."""
     sim = HeliBatch(batch, parallel=parallel)
     kernel = step_kernel_parallel if parallel else step_kernel
-    rng = np.random.default_rng(0)
-    eps = rng.standard_normal((batch, 6))
+    eps = np.random.default_rng(0).standard_normal((batch, 6))
     out = np.zeros((batch, OUT_SIZE))
     state = sim.state
-    wall = cpu = 0.0
-    for _ in range(steps):
-        actions = weak_baseline(out[:, :12])
-        w0, c0 = time.perf_counter(), time.process_time()
+
+    def call(actions: np.ndarray) -> np.ndarray:
         kernel(
             state.values, state.n, state.crashed, actions, eps, sim.wind_kind, sim.wind_coef,
             sim._wind_memo.table, sim._wind_slot, sim._params_vec, sim.max_steps, sim.check_altitude,
             sim.clip_obs, out,
         )  # fmt: skip
-        wall += time.perf_counter() - w0
-        cpu += time.process_time() - c0
-    return wall, cpu, batch * steps
+        return out[:, :12]
+
+    return _time_calls(batch, steps, call)
 
 
-def time_batch_step(batch: int, steps: int) -> tuple[float, float, int]:
+def time_batch_step(batch: int, steps: int) -> Timing:
     """``HeliBatch.step`` (noise draws and output arrays included)."""
     sim = HeliBatch(batch)
     sim.reset(seeds=[0] + [None] * (batch - 1))
-    obs = np.zeros((batch, 12))
-    wall = cpu = 0.0
-    for _ in range(steps):
-        actions = weak_baseline(obs)
-        w0, c0 = time.perf_counter(), time.process_time()
-        obs = sim.step(actions).observation
-        wall += time.perf_counter() - w0
-        cpu += time.process_time() - c0
-    return wall, cpu, batch * steps
+    return _time_calls(batch, steps, lambda actions: sim.step(actions).observation)
 
 
-def time_vec_env(batch: int, steps: int) -> tuple[float, float, int]:
+def time_vec_env(batch: int, steps: int) -> Timing:
     """``HeliVecEnv.step`` (SB3 semantics: infos, same-step auto-reset)."""
     venv = HeliVecEnv(batch)
     venv.seed(0)
-    obs = venv.reset()
-    wall = cpu = 0.0
-    for _ in range(steps):
-        actions = weak_baseline(obs)
-        w0, c0 = time.perf_counter(), time.process_time()
-        obs, _, _, _ = venv.step(actions)
-        wall += time.perf_counter() - w0
-        cpu += time.process_time() - c0
-    return wall, cpu, batch * steps
+    venv.reset()
+    return _time_calls(batch, steps, lambda actions: venv.step(actions)[0])
+
+
+def best_of(repeats: int, run: Callable[[], Timing]) -> dict:
+    """Run a measurement ``repeats`` times and summarise it."""
+    return summarise([run() for _ in range(repeats)])
 
 
 def run(steps: int, batch_sizes: list[int], repeats: int) -> dict:
@@ -150,7 +187,7 @@ def run(steps: int, batch_sizes: list[int], repeats: int) -> dict:
     }
     batched = {}
     for batch in batch_sizes:
-        n_steps = max(50, steps // batch)
+        n_steps = max(100, steps // batch)
         time_kernel(batch, 5)
         time_kernel(batch, 5, parallel=True)
         batched[str(batch)] = {
@@ -189,14 +226,14 @@ def main(argv: list[str] | None = None) -> dict:
     for name, value in single.items():
         print(
             f"single env {name:22s} {value['per_second_wall']:12,.0f} steps/s "
-            f"(cpu {value['per_second_cpu']:,.0f})"
+            f"(cpu {value['per_second_cpu']:,.0f}, best burst {value['per_second_best_burst']:,.0f})"
         )
     for batch, value in report["results"]["batched_core_helicopter_steps_per_second"].items():
         for name in ("kernel", "kernel_parallel", "batch_step", "vec_env_step"):
             rate = value[name]
             print(
-                f"B={batch:>5} {name:13s} {rate['per_second_wall']:14,.0f} heli-steps/s "
-                f"(cpu {rate['per_second_cpu']:,.0f})"
+                f"B={batch:>5} {name:15s} {rate['per_second_wall']:12,.0f} heli-steps/s "
+                f"(cpu {rate['per_second_cpu']:,.0f}, best burst {rate['per_second_best_burst']:,.0f})"
             )
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -204,7 +204,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     names = copy_images(plots, images)
     rel = Path(_relpath(images, doc.parent))
     doc.parent.mkdir(parents=True, exist_ok=True)
-    doc.write_text(render_results(summary, names, generalisation, rel.as_posix(), str(summary_path)))
+    doc.write_text(
+        render_results(summary, names, generalisation, rel.as_posix(), str(summary_path), args.note or [])
+    )
     print(f"wrote {doc} and {len(names)} figure(s) into {images}")
     return 0
 
@@ -293,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--doc", type=Path, default=Path("docs/results.md"))
     rep.add_argument("--images", type=Path, default=Path("docs/images"))
     rep.add_argument("--resummarize", action="store_true", help="rebuild summary.json first")
+    rep.add_argument("--note", action="append", help="a line for the Notes section (repeatable)")
     rep.set_defaults(func=cmd_report)
     return parser
 

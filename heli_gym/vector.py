@@ -23,6 +23,14 @@ Use from SB3 (PPO, SAC, ...)::
     venv.seed(0)
     model = PPO("MlpPolicy", venv, n_steps=256).learn(1_000_000)
 
+    from stable_baselines3 import SAC  # off-policy: one transition per helicopter and step
+
+    model = SAC("MlpPolicy", VecMonitor(HeliVecEnv(8)), train_freq=1, gradient_steps=8).learn(200_000)
+
+For large batches on otherwise idle cores, ``HeliVecEnv(B, parallel=True)`` spreads the helicopters over
+numba's threads (same results, bit for bit); it is off by default because an oversubscribed machine makes it
+slower.
+
 Noise sources: with ``rng="java"`` every helicopter has its own ``java.util.Random``, and a helicopter seeded
 with ``S`` (``seed(s)`` gives helicopter ``i`` the seed ``s + i``, as every SB3 VecEnv) reproduces the single
 env ``reset(seed=S)`` bit for bit. With ``rng="numpy"`` (the default) the batch shares one

@@ -76,7 +76,14 @@ class TrainingLog:
         if self.first_success is None and length >= success_steps:
             self.first_success = record
 
-    def add_checkpoint(self, stats: FlightStats, env_steps: int, wall_s: float, trial: int | None) -> None:
+    def add_checkpoint(
+        self,
+        stats: FlightStats,
+        env_steps: int,
+        wall_s: float,
+        trial: int | None,
+        iteration: int | None = None,
+    ) -> None:
         """Record one learning-curve evaluation."""
         point = stats.to_dict()
         point.update(
@@ -88,6 +95,8 @@ class TrainingLog:
         )
         if trial is not None:
             point["trial"] = int(trial)
+        if iteration is not None:
+            point["iteration"] = int(iteration)
         self.curve.append(point)
 
 
@@ -146,10 +155,11 @@ class SuiteCallback(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         if self.eval_every == 0:
-            updates = int(getattr(self.model, "_n_updates", 0))
+            # A new policy is about to fly its first trial: evaluate it (PILCO's "policy of each iteration").
+            updates = int(getattr(self.model, "n_policy_optimisations", getattr(self.model, "_n_updates", 0)))
             if updates > 0 and updates != self._evaluated_updates:
                 self._evaluated_updates = updates
-                self.checkpoint(trial=self.log.n_trials)
+                self.checkpoint(trial=self.log.n_trials, iteration=updates)
 
     def _on_rollout_end(self) -> None:
         if self.monitors is not None:  # the step infos were already read in _on_step
@@ -164,12 +174,16 @@ class SuiteCallback(BaseCallback):
         """Training seconds since training started, the time spent in checkpoint evaluations left out."""
         return self.wall_total() - self.eval_s
 
-    def checkpoint(self, trial: int | None = None) -> None:
-        """Evaluate the current policy and append the result to the learning curve."""
+    def checkpoint(self, trial: int | None = None, iteration: int | None = None) -> None:
+        """Evaluate the current policy and append the result to the learning curve.
+
+        :param trial: trials flown before this checkpoint (PILCO).
+        :param iteration: policy optimisations behind the evaluated policy (PILCO).
+        """
         start = time.perf_counter()
         stats = self.evaluate()
         self.eval_s += time.perf_counter() - start
-        self.log.add_checkpoint(stats, self.num_timesteps, self.elapsed(), trial)
+        self.log.add_checkpoint(stats, self.num_timesteps, self.elapsed(), trial, iteration)
         if self.label is not None:
             print(
                 f"  [{self.label}] step {self.num_timesteps}, episodes {self.log.n_episodes}, "

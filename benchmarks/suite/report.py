@@ -160,6 +160,7 @@ def algo_table(summary: dict[str, Any]) -> list[str]:
         "algorithm",
         "runs (MDPs)",
         "budget (steps)",
+        "steps done; stopped by",
         "runs with a 600 s training flight",
         "trials to it",
         "env steps to it",
@@ -172,13 +173,15 @@ def algo_table(summary: dict[str, Any]) -> list[str]:
     for algo in ALGOS:
         group = summary["algos"].get(algo)
         if group is None:
-            rows.append([algo, NOT_RUN, *["–"] * 8])
+            rows.append([algo, NOT_RUN, *["–"] * 9])
             continue
         rows.append(
             [
                 algo,
                 f"{group['n_ok']}/{group['n_runs']} ({', '.join(map(str, group['mdps']))})",
                 ", ".join(fmt_num(b) for b in group["budget_steps"]),
+                f"{_stat_cell(group['env_steps_done'])}; "
+                + ", ".join(f"{k} ×{v}" for k, v in sorted(group["stopped_because"].items())),
                 f"{group['n_success']}/{group['n_ok']}",
                 _stat_cell(group["trials_to_success"]),
                 _stat_cell(group["steps_to_success"]),
@@ -321,9 +324,12 @@ def render_results(
     generalisation: dict[str, Any] | None,
     images_rel: str,
     source: str,
+    notes: Sequence[str] = (),
 ) -> str:
-    """The whole ``docs/results.md`` text."""
+    """The whole ``docs/results.md`` text; ``notes`` are free-text lines written under "Notes"."""
     machine = summary.get("machine") or {}
+    loads = [r["load_avg_1m"] for r in summary["runs"] if r.get("load_avg_1m") is not None]
+    load_text = f" 1-min load average at run starts: {min(loads):.1f}–{max(loads):.1f}." if loads else ""
     versions = summary.get("versions") or {}
     git = summary.get("git") or {}
     lines = [
@@ -336,7 +342,8 @@ def render_results(
         "## Setup",
         "",
         f"- Machine: {machine.get('cpu', '?')}, {machine.get('cpu_count', '?')} logical CPUs "
-        f"(shared with other work), {machine.get('platform', '?')}, Python {machine.get('python', '?')}.",
+        f"(shared with other work), {machine.get('platform', '?')}, Python {machine.get('python', '?')}."
+        + load_text,
         "- Versions: " + ", ".join(f"{k} {v}" for k, v in versions.items() if v) + ".",
         f"- Code: commit `{git.get('commit')}`" + (" with local changes" if git.get("dirty") else "") + ".",
         "- Protocol: 2009 training MDPs; a *600 s flight* is a training episode of 6000 control steps "
@@ -348,6 +355,7 @@ def render_results(
         "§8.3/§9.3); "
         "the effective values are in each run JSON under `settings`.",
         "",
+        *(["## Notes", "", *[f"- {n}" for n in notes], ""] if notes else []),
         "## Per algorithm",
         "",
         *algo_table(summary),
@@ -365,7 +373,8 @@ def render_results(
         "Published numbers: Mediano (2014), Table 2 (max. return = total reward of the single best "
         "policy in a "
         "6000-step flight). Ours: the best checkpoint's mean ± std over its evaluation flights, best run; "
-        "training trials = training episodes up to and including the first 600 s flight.",
+        "training trials = trials up to and including the first 600 s training flight (PILCO: flights of a "
+        "learned policy, its random initial episodes not counted; SAC/PPO: training episodes).",
         "",
         "## Report Table 3 (KBSF vs modified PILCO) with our numbers",
         "",

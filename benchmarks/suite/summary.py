@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import statistics
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Sequence
 from typing import Any
 
@@ -45,6 +45,8 @@ def compact_run(record: dict[str, Any]) -> dict[str, Any]:
         "budget_steps": record["budget_steps"],
         "total": record.get("total"),
         "stopped_because": record.get("stopped_because"),
+        "max_wall_s": record["spec"].get("max_wall_s"),
+        "load_avg_1m": (record.get("machine") or {}).get("load_avg_1m"),
         "first_success": None
         if first is None
         else {
@@ -83,6 +85,8 @@ def group_stats(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "n_ok": len(ok),
         "mdps": sorted({r["mdp"] for r in rows}),
         "budget_steps": sorted({r["budget_steps"] for r in rows}),
+        "env_steps_done": _stats([r["total"]["env_steps"] for r in ok]),
+        "stopped_because": dict(Counter(r["stopped_because"] for r in ok)),
         "n_success": len(succ),
         "success_mdps": sorted({r["mdp"] for r in succ}),
         "trials_to_success": _stats([r["first_success"]["trials"] for r in succ]),

@@ -31,7 +31,7 @@ from heli_gym.dynamics.quaternion import (
     rotate_world_to_body,
 )
 from heli_gym.dynamics.state import S_NOISE, S_POS, S_QUAT, S_RATE, S_VEL, STATE_SIZE, HeliState
-from heli_gym.dynamics.wind import wind_at_cached
+from heli_gym.dynamics.wind import wind_lookup
 from heli_gym.tasks.reward import crash_penalty, quadratic_reward
 
 __all__ = [
@@ -81,27 +81,25 @@ def _crash_test(
     pos: tuple[float, float, float],
     rates: tuple[float, float, float],
     qw: float,
-    p: np.ndarray,
+    limits: tuple[float, float, float, float],
     check_altitude: bool,
 ) -> bool:
     """Crash conditions of one sub-step (§4.3 step 3.8).
 
     [SRC] §4.3/§12.6: the source tests |E| twice and never |D|; that bug is the competition behaviour.
     ``check_altitude`` adds the missing |D| test (Koppejan-style limits). Velocities are tested in the world
-    frame, rates in the body frame.
+    frame, rates in the body frame. ``limits`` is ``(max_pos, max_vel, max_rate, min_qw)``.
     """
-    max_pos = p[prm.PRM_MAX_POS]
-    max_vel = p[prm.PRM_MAX_VEL]
-    max_rate = p[prm.PRM_MAX_RATE]
+    max_pos, max_vel, max_rate, min_qw = limits
     crashed = abs(pos[0]) > max_pos or abs(pos[1]) > max_pos or abs(pos[1]) > max_pos
     if check_altitude:
         crashed = crashed or abs(pos[2]) > max_pos
     crashed = crashed or abs(vel[0]) > max_vel or abs(vel[1]) > max_vel or abs(vel[2]) > max_vel
     crashed = crashed or abs(rates[0]) > max_rate or abs(rates[1]) > max_rate or abs(rates[2]) > max_rate
-    return crashed or abs(qw) < p[prm.PRM_MIN_QW]
+    return crashed or abs(qw) < min_qw
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _update_noise(values: np.ndarray, b: int, eps: np.ndarray, p: np.ndarray) -> None:
     """AR(1) disturbance update, once per control step (§4.3 step 2).
 
@@ -116,7 +114,7 @@ def _update_noise(values: np.ndarray, b: int, eps: np.ndarray, p: np.ndarray) ->
         )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _step_row(
     values: np.ndarray,
     n: np.ndarray,
@@ -155,39 +153,55 @@ def _step_row(
     quat = (values[b, S_QUAT], values[b, S_QUAT + 1], values[b, S_QUAT + 2], values[b, S_QUAT + 3])
     crash = crashed[b]
     step_index = n[b]
+    # Everything the sub-steps read, as scalars: no array views inside the loop.
+    kind, slot = wind_kind[b], wind_slot[b]
+    coef = (
+        wind_coef[b, 0, 0], wind_coef[b, 0, 1], wind_coef[b, 0, 2], wind_coef[b, 0, 3],
+        wind_coef[b, 1, 0], wind_coef[b, 1, 1], wind_coef[b, 1, 2], wind_coef[b, 1, 3],
+    )  # fmt: skip
+    limits = (p[prm.PRM_MAX_POS], p[prm.PRM_MAX_VEL], p[prm.PRM_MAX_RATE], p[prm.PRM_MIN_QW])
+    drag_u, drag_v, drag_w = p[prm.PRM_DRAG_U], p[prm.PRM_DRAG_V], p[prm.PRM_DRAG_W]
+    drag_p, drag_q, drag_r = p[prm.PRM_DRAG_P], p[prm.PRM_DRAG_Q], p[prm.PRM_DRAG_R]
+    gain_p, gain_q, gain_r, gain_w = (
+        p[prm.PRM_GAIN_P],
+        p[prm.PRM_GAIN_Q],
+        p[prm.PRM_GAIN_R],
+        p[prm.PRM_GAIN_W],
+    )
+    tail_side, gravity = p[prm.PRM_TAIL_SIDE], p[prm.PRM_GRAVITY]
     wind_ns = 0.0
     wind_ew = 0.0
     # §4.3 step 3: 10 Euler sub-steps of dt = 0.01 s, in the exact order of the source.
     for k in range(int(p[prm.PRM_SUBSTEPS])):
         # 3.1: wind at the truncated time of this sub-step (§4.4).
-        wind_ns, wind_ew = wind_at_cached(wind_kind[b], wind_coef[b], step_index, k, wind_table, wind_slot[b])
+        wind_ns, wind_ew = wind_lookup(kind, coef, step_index, k, wind_table, slot)
         # 3.2: position from the old velocity.
         pos = (pos[0] + dt * vel[0], pos[1] + dt * vel[1], pos[2] + dt * vel[2])
         # 3.3: body velocity and body wind.
         uvw = rotate_world_to_body(quat, vel)
         wind_body = rotate_world_to_body(quat, (wind_ns, wind_ew, 0.0))
         # 3.4: body specific force; wind enters only the horizontal drag, none on w.
-        f_u = -p[prm.PRM_DRAG_U] * (uvw[0] + wind_body[0]) + n0
-        f_v = -p[prm.PRM_DRAG_V] * (uvw[1] + wind_body[1]) + p[prm.PRM_TAIL_SIDE] + n1
-        f_w = -p[prm.PRM_DRAG_W] * uvw[2] + p[prm.PRM_GAIN_W] * a3 + n2
+        f_u = -drag_u * (uvw[0] + wind_body[0]) + n0
+        f_v = -drag_v * (uvw[1] + wind_body[1]) + tail_side + n1
+        f_w = -drag_w * uvw[2] + gain_w * a3 + n2
         # 3.5: world acceleration plus gravity on the down axis.
         acc = rotate_body_to_world(quat, (f_u, f_v, f_w))
         vel = (
             vel[0] + dt * (acc[0] + 0.0),
             vel[1] + dt * (acc[1] + 0.0),
-            vel[2] + dt * (acc[2] + p[prm.PRM_GRAVITY]),
+            vel[2] + dt * (acc[2] + gravity),
         )
         # 3.6: attitude from the old rates, right-multiplied body increment; never renormalised (§2.1).
         quat = quat_mult(quat, quat_from_rotation_vector((rp * dt, rq * dt, rr * dt)))
         # 3.7: angular accelerations, then the rates.
-        dp = -p[prm.PRM_DRAG_P] * rp + p[prm.PRM_GAIN_P] * a0 + n3
-        dq = -p[prm.PRM_DRAG_Q] * rq + p[prm.PRM_GAIN_Q] * a1 + n4
-        dr = -p[prm.PRM_DRAG_R] * rr + p[prm.PRM_GAIN_R] * a2 + n5
+        dp = -drag_p * rp + gain_p * a0 + n3
+        dq = -drag_q * rq + gain_q * a1 + n4
+        dr = -drag_r * rr + gain_r * a2 + n5
         rp = rp + dt * dp
         rq = rq + dt * dq
         rr = rr + dt * dr
         # 3.8: sticky crash test inside every sub-step; integration goes on to the end of the 10 sub-steps.
-        crash = _crash_test(vel, pos, (rp, rq, rr), quat[3], p, check_altitude) or crash
+        crash = _crash_test(vel, pos, (rp, rq, rr), quat[3], limits, check_altitude) or crash
     # §4.3 step 4: count the step; the episode ends at N_MAX (Helicopter.env_step).
     step_index += 1
     n[b] = step_index

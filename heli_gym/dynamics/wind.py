@@ -26,6 +26,7 @@ __all__ = [
     "sinusoid_from_raw",
     "wind_at",
     "wind_at_cached",
+    "wind_lookup",
     "wind_tick",
     "wind_time",
 ]
@@ -96,12 +97,63 @@ def wind_time(n: int, k: int) -> float:
     return float(wind_tick(n, k)) / 100.0
 
 
+Coefficients = tuple[float, float, float, float, float, float, float, float]
+
+
 @njit(cache=True)
-def _sinusoid_pair(coef: np.ndarray, t: float) -> tuple[float, float]:
+def coefficient_tuple(coef: np.ndarray) -> Coefficients:
+    """The ``(2, 4)`` coefficient array as a flat 8-tuple ``(A, Ω, Φ, C)`` north, then east."""
+    return (coef[0, 0], coef[0, 1], coef[0, 2], coef[0, 3], coef[1, 0], coef[1, 1], coef[1, 2], coef[1, 3])
+
+
+@njit(cache=True, inline="always")
+def _sinusoid_pair(c: Coefficients, t: float) -> tuple[float, float]:
     """``A·sin(Ω·t + Φ) + C`` for both axes (§4.4)."""
-    north = coef[0, 0] * math.sin(coef[0, 1] * t + coef[0, 2]) + coef[0, 3]
-    east = coef[1, 0] * math.sin(coef[1, 1] * t + coef[1, 2]) + coef[1, 3]
+    north = c[0] * math.sin(c[1] * t + c[2]) + c[3]
+    east = c[4] * math.sin(c[5] * t + c[6]) + c[7]
     return (north, east)
+
+
+@njit(cache=True, inline="always")
+def _wind_direct(kind: int, c: Coefficients, n: int, k: int) -> tuple[float, float]:
+    """:func:`wind_at` on the flat coefficient tuple."""
+    if kind == WIND_SINUSOIDAL:
+        return _sinusoid_pair(c, wind_time(n, k))
+    if kind == WIND_STATIC:
+        return (c[3], c[7])
+    return (0.0, 0.0)
+
+
+@njit(cache=True, inline="always")
+def wind_lookup(
+    kind: int, c: Coefficients, n: int, k: int, table: np.ndarray, slot: int
+) -> tuple[float, float]:
+    """The kernel's wind: :func:`wind_at` memoised per 10 ms tick in ``table[slot]`` (same bits).
+
+    The sinusoidal wind depends on ``(n, k)`` only through the tick ``m`` of :func:`wind_tick`, so its two
+    ``sin`` calls (with arguments up to ~3·10⁴ rad) are computed once per tick and task and then looked up;
+    entries still NaN are computed and stored on first use.
+
+    :param kind: wind kind code.
+    :param c: coefficients as from :func:`coefficient_tuple`.
+    :param n: control steps already taken.
+    :param k: sub-step index.
+    :param table: ``(T, M, 2)`` float64 memo, NaN where not yet computed.
+    :param slot: this task's row of ``table``, or −1 for no memo.
+    :return: ``(wind_NS, wind_EW)`` [m/s].
+    """
+    if kind != WIND_SINUSOIDAL or slot < 0:
+        return _wind_direct(kind, c, n, k)
+    m = wind_tick(n, k)
+    if m < 0 or m >= table.shape[1]:
+        return _sinusoid_pair(c, float(m) / 100.0)
+    north = table[slot, m, 0]
+    if north != north:  # NaN: not computed yet
+        north, east = _sinusoid_pair(c, float(m) / 100.0)
+        table[slot, m, 0] = north
+        table[slot, m, 1] = east
+        return (north, east)
+    return (north, table[slot, m, 1])
 
 
 @njit(cache=True)
@@ -115,22 +167,14 @@ def wind_at(kind: int, coef: np.ndarray, n: int, k: int) -> tuple[float, float]:
     :param k: sub-step index, 0..9.
     :return: ``(wind_NS, wind_EW)`` [m/s].
     """
-    if kind == WIND_SINUSOIDAL:
-        return _sinusoid_pair(coef, wind_time(n, k))
-    if kind == WIND_STATIC:
-        return (coef[0, 3], coef[1, 3])
-    return (0.0, 0.0)
+    return _wind_direct(kind, coefficient_tuple(coef), n, k)
 
 
 @njit(cache=True)
 def wind_at_cached(
     kind: int, coef: np.ndarray, n: int, k: int, table: np.ndarray, slot: int
 ) -> tuple[float, float]:
-    """:func:`wind_at`, memoised per 10 ms tick in ``table[slot]`` (same values, bit for bit).
-
-    The sinusoidal wind depends on ``(n, k)`` only through the tick ``m`` of :func:`wind_tick`, so its
-    ``sin`` calls (with arguments up to ~3·10⁴ rad) are computed once per tick and task and then looked up.
-    Entries still NaN are computed and stored on first use.
+    """:func:`wind_lookup` with the coefficients as a ``(2, 4)`` array (for tests and callers in Python).
 
     :param kind: wind kind code.
     :param coef: ``(2, 4)`` coefficients.
@@ -140,22 +184,11 @@ def wind_at_cached(
     :param slot: this task's row of ``table``, or −1 for no memo.
     :return: ``(wind_NS, wind_EW)`` [m/s].
     """
-    if kind != WIND_SINUSOIDAL or slot < 0:
-        return wind_at(kind, coef, n, k)
-    m = wind_tick(n, k)
-    if m < 0 or m >= table.shape[1]:
-        return _sinusoid_pair(coef, float(m) / 100.0)
-    north = table[slot, m, 0]
-    if north != north:  # NaN: not computed yet
-        north, east = _sinusoid_pair(coef, float(m) / 100.0)
-        table[slot, m, 0] = north
-        table[slot, m, 1] = east
-        return (north, east)
-    return (north, table[slot, m, 1])
+    return wind_lookup(kind, coefficient_tuple(coef), n, k, table, slot)
 
 
 class WindMemo:
-    """Memo tables of :func:`wind_at_cached` for the sinusoidal tasks of a batch.
+    """Memo tables of :func:`wind_lookup` for the sinusoidal tasks of a batch.
 
     Rows with the same wind share a slot; at most ``max_slots`` distinct sinusoidal winds get one (the others,
     and all non-sinusoidal rows, get −1 and are computed directly). A table holds ``10·max_steps + 10`` ticks
@@ -199,9 +232,10 @@ class WindMemo:
 
 @njit(cache=True)
 def _fill_memo(table: np.ndarray, slot: int, coef: np.ndarray) -> None:
-    """Compute every tick of ``table[slot]`` (the values :func:`wind_at_cached` would store)."""
+    """Compute every tick of ``table[slot]`` (the values :func:`wind_lookup` would store)."""
+    c = coefficient_tuple(coef)
     for m in range(table.shape[1]):
-        north, east = _sinusoid_pair(coef, float(m) / 100.0)
+        north, east = _sinusoid_pair(c, float(m) / 100.0)
         table[slot, m, 0] = north
         table[slot, m, 1] = east
 

@@ -42,8 +42,8 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
     A re-implementation of the "generalized helicopter hovering" domain of the RL-Competition 2009, whose
     simulator the 2013 and 2014 competitions shipped unchanged, with the 2008 static-wind variant as an
     option. The model is the "very crude helicopter model, okay around hover" of Abbeel, Coates, Ng et al.
-    (XCell Tempest). The task is to hover at the origin for 10 simulated minutes (6000 control steps of 0.1
-    s) under an AR(1) disturbance and wind. Every formula and every quirk of the original follows
+    (XCell Tempest). The task is to hover at the origin for 10 simulated minutes (6000 control steps of
+    0.1 s) under an AR(1) disturbance and wind. Every formula and every quirk of the original follows
     ``spec/heli_competition.md`` (cited below as §): the trajectories of the jar are reproduced bit for bit.
 
     Frames: the world frame is **NED** (x north, y east, z **down**); the body frame is x forward, y right,

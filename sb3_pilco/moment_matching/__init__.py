@@ -31,7 +31,7 @@ from sb3_pilco.moment_matching.compose import Block, append_block, as_block, cha
 from sb3_pilco.moment_matching.gp_prediction import gp_moments, gp_posterior_moments
 from sb3_pilco.moment_matching.linear import linear_moments
 from sb3_pilco.moment_matching.propagate import policy_input_indices, propagate
-from sb3_pilco.moment_matching.second_moments import pair_kernel_moments
+from sb3_pilco.moment_matching.second_moments import pair_second_moments
 from sb3_pilco.moment_matching.squash import sin_squash, sin_squash_moments
 from sb3_pilco.moment_matching.trig import trig_augment, trig_moments
 from sb3_pilco.moment_matching.types import GaussianMoments, GPPosterior
@@ -46,7 +46,7 @@ __all__ = [
     "gp_moments",
     "gp_posterior_moments",
     "linear_moments",
-    "pair_kernel_moments",
+    "pair_second_moments",
     "policy_input_indices",
     "propagate",
     "saturating_cost_moments",

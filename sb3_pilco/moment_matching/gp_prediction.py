@@ -11,7 +11,7 @@ import torch
 
 from sb3_pilco.common.warnings import PILCONumericalError
 from sb3_pilco.moment_matching import _validation as val
-from sb3_pilco.moment_matching.second_moments import pair_kernel_moments
+from sb3_pilco.moment_matching.second_moments import pair_second_moments
 from sb3_pilco.moment_matching.types import GaussianMoments, GPPosterior
 
 
@@ -54,6 +54,13 @@ def _gp_moments(
     # 3) second moments per pair a <= b (fused kernel); 4) assemble the covariance.
     n_out, n_in = lengthscales.shape[-2:]
     first, second, index = _pairs(n_out)
+    # Broadcast the input to the joint batch shape of all arguments (several policies at once).
+    batch = torch.broadcast_shapes(
+        mean.shape[:-1], cov.shape[:-2], inputs.shape[:-2], beta.shape[:-2], lengthscales.shape[:-2],
+        signal_var.shape[:-1], () if k_inv is None else k_inv.shape[:-3],
+    )
+    mean = mean.expand(batch + mean.shape[-1:])
+    cov = cov.expand(batch + cov.shape[-2:])
     device = mean.device
     pa = torch.tensor(first, device=device)
     pb = torch.tensor(second, device=device)
@@ -77,7 +84,8 @@ def _gp_moments(
 
     # 3. Second moments (§3(i) "Second moments"), pairs a <= b. With s = (Λ_a⁻¹ + Λ_b⁻¹)^{1/2} and
     #    A = s Σ s: |R| = |A + I| and T = R⁻¹Σ = s⁻¹ (A + I)⁻¹ A s⁻¹ (symmetric, fine for singular Σ).
-    #    log Q_ij = u_i + w_j + ζ_ai T ζ_bj with ζ_a = Λ_a⁻¹ ν, as one GEMM of [ζ_a T, u, 1] and [ζ_b, 1, w].
+    #    The fused kernel forms log Q = −½log|R| + h_a,i + h_b,j + ½ (ζ_a,i + ζ_b,j)ᵀ T (ζ_a,i + ζ_b,j)
+    #    blockwise (one GEMM per block) and reduces Σ_ij (β_a β_bᵀ − δ_ab K̃_a⁻¹) ⊙ Q (gp0.m step 3).
     sq = inv_ls.square()
     s = (sq[..., pa, :] + sq[..., pb, :]).sqrt()  # ... x P x F
     scaled = cov[..., None, :, :] * s[..., :, :, None] * s[..., :, None, :]
@@ -85,19 +93,9 @@ def _gp_moments(
     t_mat = torch.cholesky_solve(scaled, chol_r) / (s[..., :, :, None] * s[..., :, None, :])
     t_mat = 0.5 * (t_mat + t_mat.transpose(-1, -2))
     half_logdet_r = chol_r.diagonal(dim1=-2, dim2=-1).log().sum(-1)  # ... x P
-    zeta = nu_s * inv_ls[..., :, None, :]  # ... x E x N x F
-    log_k_mean = log_sf2[..., None] - 0.5 * nu_s.square().sum(-1)  # log k_a(x_i, μ), ... x E x N
-    zeta_a = zeta[..., pa, :, :]
-    zeta_b = zeta[..., pb, :, :]
-    zeta_a_t = zeta_a @ t_mat
-    u = log_k_mean[..., pa, :] - half_logdet_r[..., None] + 0.5 * (zeta_a_t * zeta_a).sum(-1)
-    w = log_k_mean[..., pb, :] + 0.5 * ((zeta_b @ t_mat) * zeta_b).sum(-1)
-    ones = torch.ones_like(u)[..., None]
-    lhs = torch.cat([zeta_a_t, u[..., None], ones], -1)
-    rhs = torch.cat([zeta_b, ones, w[..., None]], -1)
-    # Σ_ij (β_a β_bᵀ − δ_ab K̃_a⁻¹) ⊙ Q^{ab}: cross moment minus, for a = b, the trace term (gp0.m step 3).
-    second_moment = pair_kernel_moments(
-        lhs, rhs, beta[..., pa, :], beta[..., pb, :], k_inv, dense_symmetric=True
+    log_k_mean = log_sf2[..., None] - 0.5 * nu_s.square().sum(-1)  # h_a,i = log k_a(x_i, μ), ... x E x N
+    second_moment = pair_second_moments(
+        inputs, mean, sq, log_k_mean, t_mat, -half_logdet_r, beta, k_inv, (first, second)
     )  # ... x P
 
     # 4. S_ab = E[f_a f_b] − M_a M_b, plus σ_f,a² on the diagonal for gp0 (expected posterior variance).

@@ -1,33 +1,37 @@
-"""Fused, memory-light second moments of pairs of SE kernels: the O(E² N²) core of gp0 / gp2.
+r"""Fused, memory-light second moments of pairs of SE kernels: the O(E² N²) core of gp0 / gp2.
 
-For every output pair p = (a, b) of a GP at a Gaussian input, ``pilco_math.md`` §3(i) needs
-
-.. math::
-
-    s_p = \\sum_{ij} W^p_{ij} \\, Q^p_{ij}, \\qquad
-    Q^p_{ij} = \\exp\\big(\\ell_{p,i}^\\top r_{p,j}\\big), \\qquad
-    W^p = \\beta^l_p \\beta^{r\\top}_p - [p < P_d] \\, \\tilde K^{-1}_p,
-
-where the exponent of ``gp0.m``'s Q matrix is written as one GEMM with inner dimension ``F + 2``
-(``l = [ζ_a T, u, 1]``, ``r = [ζ_b, 1, w]``, see :mod:`sb3_pilco.moment_matching.gp_prediction`),
-``β_aᵀ Q β_b`` is the cross moment and, for the diagonal pairs, ``Σ(K̃⁻¹ ⊙ Q)`` the trace term.
-
-Why a custom :class:`torch.autograd.Function` (``pilco_math.md`` §4, speed-ups 2 and 5): plain
-autograd keeps every ``N x N`` matrix ``Q`` (and the exponent) of every pair and every time step,
-``O(H E² N²)`` memory. Each ``s_p`` is a *scalar*, so its gradient with respect to ``l_p`` and
-``r_p`` (``N x (F+2)`` each) is cheap to form while ``Q`` is hot in cache:
+For every output pair p = (a, b), a ≤ b, of a GP at a Gaussian input, ``pilco_math.md`` §3(i) needs
 
 .. math::
 
-    \\partial s_p / \\partial l_{p,i} = \\sum_j W^p_{ij} Q^p_{ij} r_{p,j}, \\qquad
-    \\partial s_p / \\partial r_{p,j} = \\sum_i W^p_{ij} Q^p_{ij} l_{p,i},
+    s_p = \sum_{ij} \big(\beta_{a,i}\beta_{b,j} - \delta_{ab}\,\tilde K^{-1}_{a,ij}\big) Q^{ab}_{ij},
+    \qquad \log Q^{ab}_{ij} = o_p + h_{a,i} + h_{b,j} + \tfrac12 \zeta_{a,i}^\top T_p \zeta_{a,i}
+    + \tfrac12 \zeta_{b,j}^\top T_p \zeta_{b,j} + \zeta_{a,i}^\top T_p \zeta_{b,j},
 
-and ``∂s/∂β^l = Q β^r``, ``∂s/∂β^r = Qᵀ β^l``, ``∂s/∂K̃⁻¹ = −Q``. The forward pass therefore computes
-``Q`` block by block (blocks of about :data:`DEFAULT_BLOCK_ELEMENTS` entries, which stay in cache),
-reduces it at once into the value and these Jacobians, and never stores ``Q``; backward is a scaling.
-Jacobians are skipped when no gradient is wanted (under ``torch.no_grad``) and inside the discarded
-first pass of a ``torch.utils.checkpoint`` region (:func:`jacobians_skipped`). Only the gradient
-with respect to the dense matrices (``K̃⁻¹``) needs ``Q`` itself; its blocks are then kept.
+with ``ζ_a,i = Λ_a⁻¹ (x_i − μ)``, ``h_a,i = log k_a(x_i, μ)``, ``T_p = R_p⁻¹ Σ`` and ``o_p = −½ log|R_p|``
+(the exponent of ``gp0.m``'s Q matrix, written as one GEMM with inner dimension ``F + 2``: ``[ζ_a T, u, 1]``
+times ``[ζ_b, 1, w]``). ``β_aᵀ Q β_b`` is the cross moment and, for a = b, ``Σ(K̃⁻¹ ⊙ Q)`` the trace term.
+
+Why a custom :class:`torch.autograd.Function` (``pilco_math.md`` §4, speed-ups 2 and 5): plain autograd
+keeps every ``N x N`` matrix of every pair and time step, ``O(H E² N²)`` memory, and its backward costs
+three GEMMs per pair. Here ``Q`` is computed in blocks of about :data:`DEFAULT_BLOCK_ELEMENTS` entries
+(cache-sized), reduced at once and never stored. With ``P = W ⊙ Q``, ``r = P 1`` and ``c = Pᵀ 1``,
+
+.. math::
+
+    \partial s/\partial h_a = r, \quad \partial s/\partial h_b = c, \quad \partial s/\partial o = s,
+    \quad \partial s/\partial T = \tfrac12 \zeta_a^\top \mathrm{diag}(r) \zeta_a
+    + \tfrac12 \zeta_b^\top \mathrm{diag}(c) \zeta_b + \zeta_a^\top P \zeta_b, \\
+    \partial s/\partial \mu = -\Lambda_a^{-1}\big(\bar T \zeta_a^\top r + T \zeta_b^\top c\big)
+    - \Lambda_b^{-1}\big(\bar T \zeta_b^\top c + T^\top \zeta_a^\top r\big), \quad \bar T = \tfrac12 (T + T^\top),
+
+so the gradient with respect to the input mean and covariance needs one GEMM per pair (``P ζ_b``) besides
+the exponent GEMM; the per-point gradients (training inputs, lengthscales: e.g. the RBF policy's
+pseudo-inputs) add a second one (``Pᵀ ζ_a``) only when those require grad. All of it is formed in the
+forward pass while ``Q`` is in cache; what is stored is ``O(P (N + F²))`` and backward is a scaling.
+Jacobians are skipped under ``torch.no_grad`` and inside the discarded first pass of a
+``torch.utils.checkpoint`` region (:func:`jacobians_skipped`). ``∂s/∂K̃⁻¹ = −Q`` is the only gradient
+that needs ``Q`` itself; its blocks are kept only when ``k_inv`` requires grad.
 
 Double backward is not supported (``once_differentiable``).
 """
@@ -37,7 +41,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import torch
 from torch.autograd.function import once_differentiable
@@ -48,9 +52,7 @@ DEFAULT_BLOCK_ELEMENTS = 1 << 18
 _BLOCK_ELEMENTS: contextvars.ContextVar[int] = contextvars.ContextVar(
     "sb3_pilco_block_elements", default=DEFAULT_BLOCK_ELEMENTS
 )
-_SKIP_JACOBIANS: contextvars.ContextVar[bool] = contextvars.ContextVar(
-    "sb3_pilco_skip_jacobians", default=False
-)
+_SKIP_JACOBIANS: contextvars.ContextVar[bool] = contextvars.ContextVar("sb3_pilco_skip_jacobians", default=False)
 
 
 @contextlib.contextmanager
@@ -69,8 +71,8 @@ def block_elements(n: int) -> Iterator[None]:
 def jacobians_skipped() -> Iterator[None]:
     """Compute values only; the saved Jacobians are uninitialised placeholders of the right shape.
 
-    Only for the first pass of a non-reentrant ``torch.utils.checkpoint`` region, whose saved tensors
-    are discarded and recomputed before backward (it is the ``context_fn`` forward context used by
+    Only for the first pass of a non-reentrant ``torch.utils.checkpoint`` region, whose saved tensors are
+    discarded and recomputed before backward (the ``context_fn`` forward context of
     :func:`sb3_pilco.trajectory.rollout`). Anywhere else it would give wrong gradients.
     """
     token = _SKIP_JACOBIANS.set(True)
@@ -80,208 +82,282 @@ def jacobians_skipped() -> Iterator[None]:
         _SKIP_JACOBIANS.reset(token)
 
 
-def _plan(n_pairs: int, first: int, n_rows: int, budget: int) -> list[tuple[int, int, int, int]]:
-    """Blocks ``(p0, p1, r0, r1)`` covering pairs ``first..n_pairs-1`` and all rows."""
-    blocks: list[tuple[int, int, int, int]] = []
+def _plan(first: int, stop: int, n_rows: int, budget: int) -> list[tuple[int, int, list[tuple[int, int]]]]:
+    """Pair groups ``(p0, p1, row_blocks)`` covering pairs ``first..stop-1``; each block ≈ ``budget`` entries."""
     per_pair = n_rows * n_rows
     if per_pair <= budget:
         step = max(1, budget // per_pair)
-        for p0 in range(first, n_pairs, step):
-            blocks.append((p0, min(n_pairs, p0 + step), 0, n_rows))
-    else:
-        rows = max(1, budget // n_rows)
-        for p in range(first, n_pairs):
-            for r0 in range(0, n_rows, rows):
-                blocks.append((p, p + 1, r0, min(n_rows, r0 + rows)))
-    return blocks
+        return [(p0, min(stop, p0 + step), [(0, n_rows)]) for p0 in range(first, stop, step)]
+    rows = max(1, budget // n_rows)
+    blocks = [(r0, min(n_rows, r0 + rows)) for r0 in range(0, n_rows, rows)]
+    return [(p, p + 1, blocks) for p in range(first, stop)]
 
 
-class _FusedPairMoments(torch.autograd.Function):
-    """``s = Σ_ij W ⊙ exp(l rᵀ)`` per pair; see the module docstring. Canonical shapes only."""
+def _pick(t: torch.Tensor, b: int) -> torch.Tensor:
+    """Batch element ``b`` of a canonical tensor whose batch axis has size 1 or B."""
+    return t[b if t.shape[0] > 1 else 0]
+
+
+class _PairMoments(torch.autograd.Function):
+    """See the module docstring. Canonical shapes; batch axes of size 1 broadcast."""
 
     @staticmethod
     def forward(  # type: ignore[override]
         ctx: torch.autograd.function.FunctionCtx,
-        lhs: torch.Tensor,  # (B, P, N, K)
-        rhs: torch.Tensor,  # (B, P, N, K)
-        beta_l: torch.Tensor,  # (B, P, N)
-        beta_r: torch.Tensor,  # (B, P, N)
-        dense: torch.Tensor | None,  # (Bd, Pd, N, N), Bd in {1, B}
+        inputs: torch.Tensor,  # (Bx, N, F)
+        mean: torch.Tensor,  # (B, F)
+        inv_sq_ls: torch.Tensor,  # (Bl, E, F): Λ⁻¹ diagonals
+        log_k: torch.Tensor,  # (B, E, N): h = log k(x_i, μ)
+        t_mat: torch.Tensor,  # (B, P, F, F)
+        offset: torch.Tensor,  # (B, P): −½ log|R|
+        beta: torch.Tensor,  # (Bb, E, N)
+        k_inv: torch.Tensor | None,  # (Bd, E, N, N): dense weights of the diagonal pairs 0..E-1
+        first: tuple[int, ...],
+        second: tuple[int, ...],
         grad_enabled: bool,
-        symmetric: bool,
     ) -> torch.Tensor:
-        n_batch, n_pairs, n_rows, k = lhs.shape
-        n_dense = 0 if dense is None else dense.shape[1]
-        dense_batched = dense is not None and dense.shape[0] > 1
-        needs = ctx.needs_input_grad
-        skip = _SKIP_JACOBIANS.get()
-        want_l = grad_enabled and (needs[0] or needs[2])
-        want_r = grad_enabled and (needs[1] or needs[3])
-        want_q = grad_enabled and dense is not None and needs[4]
-        compute_l, compute_r, compute_q = (want_l, want_r, want_q) if not skip else (False, False, False)
-
-        alloc = torch.empty if skip else torch.zeros
-        jac_l = alloc(n_batch, n_pairs, n_rows, k + 1, dtype=lhs.dtype, device=lhs.device) if want_l else None
-        jac_r = alloc(n_batch, n_pairs, n_rows, k + 1, dtype=lhs.dtype, device=lhs.device) if want_r else None
+        n_batch, n_in = mean.shape
+        n_pairs = t_mat.shape[1]
+        n_out, n_rows = log_k.shape[1:]
+        n_dense = 0 if k_inv is None else n_out
+        need = ctx.needs_input_grad
+        want = grad_enabled and any(need[:8])
+        per_point = want and (need[0] or need[2])  # training inputs or lengthscales need grad
+        want_beta = want and need[6]
+        want_q = want and k_inv is not None and need[7]
+        compute = want and not _SKIP_JACOBIANS.get()
+        dtype, device = mean.dtype, mean.device
+        new = (torch.zeros if compute else torch.empty)
+        out = torch.zeros(n_batch, n_pairs, dtype=dtype, device=device)
+        if want:
+            d_t = new(n_batch, n_pairs, n_in, n_in, dtype=dtype, device=device)
+            d_mean = new(n_batch, n_pairs, n_in, dtype=dtype, device=device)
+            rows_sum = new(n_batch, n_pairs, n_rows, dtype=dtype, device=device)
+            cols_sum = new(n_batch, n_pairs, n_rows, dtype=dtype, device=device)
+            d_beta = new(n_batch, n_pairs, 2, n_rows, dtype=dtype, device=device) if want_beta else None
+            d_zeta = new(n_batch, n_pairs, 2, n_rows, n_in, dtype=dtype, device=device) if per_point else None
         q_blocks: list[torch.Tensor] = []
-        out = torch.zeros(n_batch, n_pairs, dtype=lhs.dtype, device=lhs.device)
-
-        # Weighted right/left factors [β ⊙ r, β], so one GEMM gives both Q(β⊙r) and Qβ.
-        rhs_w = torch.cat([rhs * beta_r[..., None], beta_r[..., None]], -1) if compute_l else None
-        lhs_w = torch.cat([lhs * beta_l[..., None], beta_l[..., None]], -1) if compute_r else None
-        both = symmetric and compute_l and compute_r
-        if compute_l or compute_r:
-            if n_dense and both:
-                side = torch.cat([rhs[:, :n_dense], lhs[:, :n_dense]], -1)  # (B, Pd, N, 2K)
-                side_beta = torch.stack([beta_r[:, :n_dense], beta_l[:, :n_dense]], -1)  # (B, Pd, N, 2)
-
+        pa_all = torch.tensor(first, device=device)
+        pb_all = torch.tensor(second, device=device)
         budget = _BLOCK_ELEMENTS.get()
-        plan = [(blk, True) for blk in _plan(n_dense, 0, n_rows, budget)]
-        plan += [(blk, False) for blk in _plan(n_pairs, n_dense, n_rows, budget)]
-        for b in range(n_batch):
-            bd = b if dense_batched else 0
-            for (p0, p1, r0, r1), is_dense in plan:
-                # 1. Q block: exponent as one GEMM (inner dimension K = F + 2), exponentiated in place.
-                q = torch.bmm(lhs[b, p0:p1, r0:r1], rhs[b, p0:p1].transpose(1, 2))
-                q.exp_()
-                if compute_q and is_dense:
-                    q_blocks.append(q)
-                elif want_q and is_dense:
-                    q_blocks.append(torch.empty_like(q))
-                if is_dense:
-                    assert dense is not None
-                    # 2a. Diagonal pairs: P = Q ⊙ (β βᵀ − K̃⁻¹), value = Σ P (gp0.m step 3-4).
-                    weighted = torch.baddbmm(
-                        dense[bd, p0:p1, r0:r1], beta_l[b, p0:p1, r0:r1, None], beta_r[b, p0:p1, None, :],
-                        beta=-1.0,
-                    ).mul_(q)
-                    out[b, p0:p1] += weighted.sum((-1, -2))
-                    if not (compute_l or compute_r):
-                        continue
-                    if both:
-                        # P and Q are symmetric: row blocks give rows of both Jacobians.
-                        prod = torch.bmm(weighted, side[b, p0:p1])
-                        qb = torch.bmm(q, side_beta[b, p0:p1])
-                        jac_l[b, p0:p1, r0:r1, :k] = prod[..., :k]  # type: ignore[index]
-                        jac_r[b, p0:p1, r0:r1, :k] = prod[..., k:]  # type: ignore[index]
-                        jac_l[b, p0:p1, r0:r1, k] = qb[..., 0]  # type: ignore[index]
-                        jac_r[b, p0:p1, r0:r1, k] = qb[..., 1]  # type: ignore[index]
-                        continue
-                    if compute_l:
-                        assert jac_l is not None and rhs_w is not None
-                        jac_l[b, p0:p1, r0:r1, :k] = torch.bmm(weighted, rhs[b, p0:p1])
-                        jac_l[b, p0:p1, r0:r1, k] = torch.bmm(q, beta_r[b, p0:p1, :, None])[..., 0]
-                    if compute_r:
-                        assert jac_r is not None
-                        jac_r[b, p0:p1, :, :k].baddbmm_(weighted.transpose(1, 2), lhs[b, p0:p1, r0:r1])
-                        jac_r[b, p0:p1, :, k] += torch.bmm(
-                            q.transpose(1, 2), beta_l[b, p0:p1, r0:r1, None]
-                        )[..., 0]
-                    continue
-                # 2b. Off-diagonal pairs: value β_aᵀ Q β_b; Jacobians from two GEMMs on the Q block.
-                if compute_l:
-                    assert jac_l is not None and rhs_w is not None
-                    prod = torch.bmm(q, rhs_w[b, p0:p1])  # (c, r, K+1): [Q(β⊙r), Qβ]
-                    q_beta = prod[..., k]
-                    jac_l[b, p0:p1, r0:r1, :k] = prod[..., :k] * beta_l[b, p0:p1, r0:r1, None]
-                    jac_l[b, p0:p1, r0:r1, k] = q_beta
-                else:
-                    q_beta = torch.bmm(q, beta_r[b, p0:p1, :, None])[..., 0]
-                out[b, p0:p1] += (q_beta * beta_l[b, p0:p1, r0:r1]).sum(-1)
-                if compute_r:
-                    assert jac_r is not None and lhs_w is not None
-                    jac_r[b, p0:p1].baddbmm_(q.transpose(1, 2), lhs_w[b, p0:p1, r0:r1])
-        if compute_r and n_dense < n_pairs:
-            assert jac_r is not None
-            jac_r[:, n_dense:, :, :k] *= beta_r[:, n_dense:, :, None]
+        plan = _plan(0, n_dense, n_rows, budget) + _plan(n_dense, n_pairs, n_rows, budget)
 
-        ctx.shape = (n_batch, n_pairs, n_rows, k, n_dense, dense_batched)
-        ctx.plan = [blk for blk, is_dense in plan if is_dense]
-        ctx.save_for_backward(jac_l, jac_r, *q_blocks)
+        off = slice(n_dense, n_pairs)  # off-diagonal pairs a < b
+        for b in range(n_batch):
+            # 1. ζ_a = Λ_a⁻¹ (x_i − μ) per output, then the exponent factors of every pair at once:
+            #    [ζ_a T, u, 1] and [ζ_b, 1, w] (gp0.m step 3 in the GEMM form of util/maha.m).
+            nu = _pick(inputs, b) - mean[b]
+            zeta = _pick(inv_sq_ls, b)[:, None, :] * nu  # E x N x F
+            za, zb = zeta[pa_all], zeta[pb_all]  # P x N x F
+            tm = t_mat[b]  # P x F x F
+            za_t = za @ tm
+            u = log_k[b, pa_all] + 0.5 * (za_t * za).sum(-1) + offset[b, :, None]
+            w = log_k[b, pb_all] + 0.5 * ((zb @ tm.transpose(-1, -2)) * zb).sum(-1)
+            ones = torch.ones_like(u)[..., None]
+            lhs = torch.cat([za_t, u[..., None], ones], -1)
+            rhs = torch.cat([zb, ones, w[..., None]], -1)
+            beta_b = _pick(beta, b)
+            ba, bb = beta_b[pa_all], beta_b[pb_all]  # P x N
+            if compute:
+                # right factor of the Jacobian GEMM: [ζ_b, 1] (a = b, applied to P) or [β_b ζ_b, β_b] (a < b, to Q)
+                right = torch.cat([zb, ones], -1)
+                right[off] *= bb[off, :, None]
+                prod = torch.empty_like(right)  # rows: [P ζ_b, P 1] (a = b) or [Q(β_b ζ_b), Q β_b] (a < b)
+                col = torch.zeros_like(u)  # β_aᵀ Q (a < b)
+                h_acc = torch.zeros_like(right) if per_point else None  # [Qᵀ(β_a ζ_a), Qᵀ β_a] (a < b)
+                left = torch.cat([za, ones], -1) * ba[..., None] if per_point else None
+                q_beta = torch.empty_like(u) if want_beta else None  # Q β (a = b)
+            for p0, p1, row_blocks in plan:
+                dense = p0 < n_dense
+                for r0, r1 in row_blocks:
+                    # 2. Q block: one GEMM, exponentiated in place.
+                    q = torch.bmm(lhs[p0:p1, r0:r1], rhs[p0:p1].transpose(1, 2))
+                    q.exp_()
+                    if want_q and dense:
+                        q_blocks.append(q if compute else torch.empty_like(q))
+                    if dense:
+                        assert k_inv is not None
+                        # 3a. a = b: P = Q ⊙ (β βᵀ − K̃⁻¹), value Σ P (cross moment minus trace term).
+                        weighted = torch.baddbmm(
+                            _pick(k_inv, b)[p0:p1, r0:r1], ba[p0:p1, r0:r1, None], bb[p0:p1, None, :], beta=-1.0
+                        ).mul_(q)
+                        if not compute:
+                            out[b, p0:p1] += weighted.sum((-1, -2))
+                            continue
+                        torch.bmm(weighted, right[p0:p1], out=prod[p0:p1, r0:r1])
+                        if q_beta is not None:
+                            q_beta[p0:p1, r0:r1] = torch.bmm(q, bb[p0:p1, :, None])[..., 0]
+                        continue
+                    # 3b. a < b: value β_aᵀ Q β_b, and P = diag(β_a) Q diag(β_b) enters through β.
+                    if not compute:
+                        q_b = torch.bmm(q, bb[p0:p1, :, None])[..., 0]
+                        out[b, p0:p1] += (q_b * ba[p0:p1, r0:r1]).sum(-1)
+                        continue
+                    torch.bmm(q, right[p0:p1], out=prod[p0:p1, r0:r1])
+                    if h_acc is not None:
+                        h_acc[p0:p1].baddbmm_(q.transpose(1, 2), left[p0:p1, r0:r1])  # type: ignore[index]
+                    else:
+                        col[p0:p1] += torch.bmm(ba[p0:p1, None, r0:r1], q)[:, 0]
+            if not compute:
+                continue
+            # 4. Reductions of all pairs into the Jacobians of the module docstring.
+            g_mat = prod[..., :n_in]  # P ζ_b
+            r_vec = prod[..., n_in]  # P 1
+            q_beta_off = prod[off, :, n_in].clone() if want_beta else None  # Q β_b (a < b)
+            g_mat[off] *= ba[off, :, None]
+            r_vec[off] *= ba[off]
+            c_vec = r_vec.clone()  # Pᵀ 1 (= P 1 for a = b)
+            if h_acc is not None:
+                col = h_acc[..., n_in]
+            c_vec[off] = col[off] * bb[off]
+            out[b] = r_vec.sum(-1)
+            rows_sum[b] = r_vec
+            cols_sum[b] = c_vec
+            za_tr, zb_tr = za.transpose(1, 2), zb.transpose(1, 2)
+            za_r = za_tr @ r_vec[..., None]  # ζ_aᵀ r, P x F x 1
+            zb_c = zb_tr @ c_vec[..., None]  # ζ_bᵀ c
+            d_t[b] = 0.5 * (za_tr * r_vec[:, None, :]) @ za + 0.5 * (zb_tr * c_vec[:, None, :]) @ zb + za_tr @ g_mat
+            t_sym = 0.5 * (tm + tm.transpose(-1, -2))
+            ils = _pick(inv_sq_ls, b)
+            d_mean[b] = -(
+                ils[pa_all] * (t_sym @ za_r + tm @ zb_c)[..., 0]
+                + ils[pb_all] * (t_sym @ zb_c + tm.transpose(-1, -2) @ za_r)[..., 0]
+            )
+            if want_beta:
+                assert d_beta is not None and q_beta is not None
+                d_beta[b, :n_dense, 0] = 2.0 * q_beta[:n_dense]  # ∂(βᵀQβ)/∂β = 2Qβ (Q symmetric)
+                d_beta[b, off, 0] = q_beta_off
+                d_beta[b, :n_dense, 1] = 0.0
+                d_beta[b, off, 1] = col[off]
+            if per_point:
+                assert d_zeta is not None and h_acc is not None
+                h_mat = h_acc[..., :n_in] * bb[..., None]
+                h_mat[:n_dense] = g_mat[:n_dense]  # P symmetric and ζ_a = ζ_b
+                d_zeta[b, :, 0] = r_vec[..., None] * (za @ t_sym) + g_mat @ tm.transpose(-1, -2)
+                d_zeta[b, :, 1] = c_vec[..., None] * (zb @ t_sym) + h_mat @ tm
+
+        ctx.meta = (n_batch, n_pairs, n_dense, first, second, plan, want, per_point, want_beta, want_q)
+        ctx.batched = (inputs.shape[0] > 1, inv_sq_ls.shape[0] > 1, beta.shape[0] > 1,
+                       k_inv is not None and k_inv.shape[0] > 1)
+        if want:
+            ctx.save_for_backward(inputs, mean, inv_sq_ls, out, d_t, d_mean, rows_sum, cols_sum, d_beta, d_zeta,
+                                  *q_blocks)
         return out
 
     @staticmethod
     @once_differentiable
     def backward(ctx: torch.autograd.function.FunctionCtx, grad: torch.Tensor):  # type: ignore[override]
-        n_batch, n_pairs, n_rows, k, n_dense, dense_batched = ctx.shape
-        jac_l, jac_r, *q_blocks = ctx.saved_tensors
-        needs = ctx.needs_input_grad
-        g = grad[..., None, None]
-        grad_lhs = g * jac_l[..., :k] if needs[0] else None
-        grad_beta_l = g[..., 0] * jac_l[..., k] if needs[2] else None
-        grad_rhs = g * jac_r[..., :k] if needs[1] else None
-        grad_beta_r = g[..., 0] * jac_r[..., k] if needs[3] else None
-        grad_dense = None
-        if needs[4]:
-            n_dense_batch = n_batch if dense_batched else 1
-            grad_dense = grad.new_zeros(n_dense_batch, n_dense, n_rows, n_rows)
+        n_batch, n_pairs, n_dense, first, second, plan, want, per_point, want_beta, want_q = ctx.meta
+        need = ctx.needs_input_grad
+        grads: list[torch.Tensor | None] = [None] * 11
+        if not want:
+            return tuple(grads)
+        inputs, mean, inv_sq_ls, out, d_t, d_mean, rows_sum, cols_sum, d_beta, d_zeta, *q_blocks = ctx.saved_tensors
+        pa = torch.tensor(first, device=grad.device)
+        pb = torch.tensor(second, device=grad.device)
+        n_out = inv_sq_ls.shape[1]
+        g = grad[..., None]
+        if need[1]:
+            grads[1] = (g * d_mean).sum(1)
+        if need[3]:
+            g_log_k = torch.zeros(n_batch, n_out, rows_sum.shape[-1], dtype=grad.dtype, device=grad.device)
+            g_log_k.index_add_(1, pa, g * rows_sum)
+            g_log_k.index_add_(1, pb, g * cols_sum)
+            grads[3] = g_log_k
+        if need[4]:
+            grads[4] = g[..., None] * d_t
+        if need[5]:
+            grads[5] = grad * out
+        if need[6]:
+            gb = torch.zeros(n_batch, n_out, rows_sum.shape[-1], dtype=grad.dtype, device=grad.device)
+            gb.index_add_(1, pa, g * d_beta[:, :, 0])
+            gb.index_add_(1, pb, g * d_beta[:, :, 1])
+            grads[6] = gb if ctx.batched[2] else gb.sum(0, keepdim=True)
+        if per_point and (need[0] or need[2]):
+            gz = g[..., None, None] * d_zeta  # B x P x 2 x N x F
+            g_zeta = torch.zeros(n_batch, n_out, *gz.shape[-2:], dtype=grad.dtype, device=grad.device)
+            g_zeta.index_add_(1, pa, gz[:, :, 0])
+            g_zeta.index_add_(1, pb, gz[:, :, 1])  # ∂s/∂ζ per output: B x E x N x F
+            ils = inv_sq_ls.expand(n_batch, *inv_sq_ls.shape[1:])
+            if need[0]:
+                gx = (ils[:, :, None, :] * g_zeta).sum(1)  # ζ = Λ⁻¹ (x − μ)
+                grads[0] = gx if ctx.batched[0] else gx.sum(0, keepdim=True)
+            if need[2]:
+                nu = inputs - mean[:, None, :]  # B x N x F
+                gl = (g_zeta * nu[:, None]).sum(2)
+                grads[2] = gl if ctx.batched[1] else gl.sum(0, keepdim=True)
+        if want_q and need[7]:
+            k_batched = ctx.batched[3]
+            g_k = torch.zeros(n_batch if k_batched else 1, n_out, rows_sum.shape[-1], rows_sum.shape[-1],
+                              dtype=grad.dtype, device=grad.device)
             blocks = iter(q_blocks)
             for b in range(n_batch):
-                bd = b if dense_batched else 0
-                for p0, p1, r0, r1 in ctx.plan:
-                    q = next(blocks)
-                    grad_dense[bd, p0:p1, r0:r1] -= grad[b, p0:p1, None, None] * q
-        return grad_lhs, grad_rhs, grad_beta_l, grad_beta_r, grad_dense, None, None
+                bd = b if k_batched else 0
+                for p0, p1, row_blocks in plan:
+                    if p0 >= n_dense:
+                        continue
+                    for r0, r1 in row_blocks:
+                        g_k[bd, p0:p1, r0:r1] -= grad[b, p0:p1, None, None] * next(blocks)
+            grads[7] = g_k
+        return tuple(grads)
 
 
-def pair_kernel_moments(
-    lhs: torch.Tensor,
-    rhs: torch.Tensor,
-    beta_lhs: torch.Tensor,
-    beta_rhs: torch.Tensor,
-    dense: torch.Tensor | None = None,
-    *,
-    dense_symmetric: bool = False,
+def pair_second_moments(
+    inputs: torch.Tensor,
+    mean: torch.Tensor,
+    inv_sq_lengthscales: torch.Tensor,
+    log_k_mean: torch.Tensor,
+    t_mat: torch.Tensor,
+    offset: torch.Tensor,
+    beta: torch.Tensor,
+    k_inv: torch.Tensor | None,
+    pairs: tuple[Sequence[int], Sequence[int]],
 ) -> torch.Tensor:
-    """Weighted sums of exponentiated GEMM exponents, one per pair, without storing any ``N x N`` matrix.
+    r"""``s_p = Σ_ij (β_a,i β_b,j − δ_ab K̃⁻¹_a,ij) Q^{ab}_ij`` for the output pairs, without storing Q.
 
-    .. math::
+    See the module docstring for Q. Differentiable (once) with respect to every tensor argument.
 
-        s_p = \\sum_{ij} \\big(\\beta^l_{p,i} \\beta^r_{p,j} - [p < P_d] D_{p,ij}\\big)
-              \\exp\\big(\\textstyle\\sum_k L_{p,ik} R_{p,jk}\\big)
+    ========================  =======================  ===================================================
+    input                     shape                    meaning
+    ========================  =======================  ===================================================
+    ``inputs``                ``(...) x N x F``        training (or inducing) inputs x_i
+    ``mean``                  ``... x F``              input mean μ
+    ``inv_sq_lengthscales``   ``(...) x E x F``        diagonal of Λ_a⁻¹ = 1/ℓ_a²
+    ``log_k_mean``            ``... x E x N``          h_a,i = log k_a(x_i, μ)
+    ``t_mat``                 ``... x P x F x F``      T_p = R_p⁻¹ Σ (symmetric)
+    ``offset``                ``... x P``              o_p = −½ log|R_p|
+    ``beta``                  ``(...) x E x N``        β_a
+    ``k_inv``                 ``(...) x E x N x N``    K̃⁻¹_a for the diagonal pairs, or None
+    ``pairs``                 two sequences of ``P``   (a_p, b_p) with a_p ≤ b_p; if ``k_inv`` is given the
+                                                       first E pairs must be (0, 0), ..., (E−1, E−1)
+    ========================  =======================  ===================================================
 
-    ===============  ===================  ===================================================
-    input            shape                meaning
-    ===============  ===================  ===================================================
-    ``lhs``          ``... x P x N x K``  left exponent factors ``[ζ_a T, u, 1]``
-    ``rhs``          ``... x P x N x K``  right exponent factors ``[ζ_b, 1, w]``
-    ``beta_lhs``     ``... x P x N``      β of the pair's first output
-    ``beta_rhs``     ``... x P x N``      β of the pair's second output
-    ``dense``        ``... x Pd x N x N`` dense weights (K̃⁻¹) of the first ``Pd ≤ P`` pairs, or None
-    ===============  ===================  ===================================================
-
-    Output ``... x P``. Batch axes broadcast (``dense`` may have none). ``dense_symmetric=True``
-    promises that ``Q`` and ``D`` of the dense pairs are symmetric (diagonal pairs of gp0), which
-    halves their Jacobian work. Differentiable (once) with respect to every tensor argument.
+    Output ``... x P``; ``(...)`` marks batch axes that may be absent (shared over the batch).
     """
-    batch = torch.broadcast_shapes(lhs.shape[:-3], rhs.shape[:-3], beta_lhs.shape[:-2], beta_rhs.shape[:-2])
-    n_pairs, n_rows, k = lhs.shape[-3:]
+    first, second = tuple(int(a) for a in pairs[0]), tuple(int(b) for b in pairs[1])
+    n_out = log_k_mean.shape[-2]
+    if k_inv is not None and (first[:n_out] != tuple(range(n_out)) or second[:n_out] != tuple(range(n_out))):
+        raise ValueError("with k_inv, the first E pairs must be the diagonal pairs (0, 0), ..., (E-1, E-1)")
+    batch = mean.shape[:-1]
     n_batch = math.prod(batch)
 
-    def canon(t: torch.Tensor, tail: tuple[int, ...]) -> torch.Tensor:
+    def canon(t: torch.Tensor, n_tail: int) -> torch.Tensor:
+        tail = t.shape[t.dim() - n_tail :]
+        if t.dim() == n_tail or math.prod(t.shape[: t.dim() - n_tail]) == 1:
+            return t.reshape((1,) + tail)
         return t.expand(batch + tail).reshape((n_batch,) + tail)
 
-    lhs_c = canon(lhs, (n_pairs, n_rows, k))
-    rhs_c = canon(rhs, (n_pairs, n_rows, k))
-    bl_c = canon(beta_lhs, (n_pairs, n_rows))
-    br_c = canon(beta_rhs, (n_pairs, n_rows))
-    dense_c = None
-    if dense is not None:
-        tail = tuple(dense.shape[-3:])
-        if dense.dim() == 3 or math.prod(dense.shape[:-3]) == 1:
-            dense_c = dense.reshape((1,) + tail)
-        else:
-            dense_c = canon(dense, tail)
-        if tail[0] > n_pairs or tail[1:] != (n_rows, n_rows):
-            raise ValueError(f"dense must have shape (..., Pd<={n_pairs}, {n_rows}, {n_rows}), got {tuple(dense.shape)}")
-        dense_c = dense_c.contiguous()
-    out = _FusedPairMoments.apply(
-        lhs_c.contiguous(),
-        rhs_c.contiguous(),
-        bl_c.contiguous(),
-        br_c.contiguous(),
-        dense_c,
+    out = _PairMoments.apply(
+        canon(inputs, 2).contiguous(),
+        mean.reshape(n_batch, mean.shape[-1]),
+        canon(inv_sq_lengthscales, 2).contiguous(),
+        log_k_mean.expand(batch + log_k_mean.shape[-2:]).reshape((n_batch,) + log_k_mean.shape[-2:]),
+        t_mat.expand(batch + t_mat.shape[-3:]).reshape((n_batch,) + t_mat.shape[-3:]).contiguous(),
+        offset.expand(batch + offset.shape[-1:]).reshape(n_batch, offset.shape[-1]),
+        canon(beta, 2).contiguous(),
+        None if k_inv is None else canon(k_inv, 3).contiguous(),
+        first,
+        second,
         torch.is_grad_enabled(),
-        dense_symmetric,
     )
-    return out.reshape(batch + (n_pairs,))
+    return out.reshape(batch + (len(first),))

@@ -162,6 +162,9 @@ class PILCO(BaseAlgorithm):
     :param angle_indices: observation entries that are angles (trig-augmented); ``None`` reads them from
         ``env.unwrapped.observation_layout.angle_indices`` when the env publishes one, else none.
     :param n_threads: ``torch.set_num_threads`` while learning (restored afterwards); ``None`` leaves it.
+    :param checkpoint: gradient checkpointing per predicted step during policy optimisation
+        (``rollout(checkpoint=...)``): less memory for about twice the time. Off by default, since the fused
+        second-moment kernel of ``sb3_pilco.moment_matching`` already stores only ``O(E² (N + F²))`` per step.
     :param log_figures: log the cost and NLPD figures (only when a TensorBoard output is configured).
     :param policy_kwargs: extra arguments of the policy (see :class:`~sb3_pilco.pilco.policies.PILCOPolicy`).
     :param stats_window_size: episodes averaged in ``rollout/ep_rew_mean`` (small, since PILCO has few
@@ -210,6 +213,7 @@ class PILCO(BaseAlgorithm):
         angle_indices: tuple[int, ...] | list[int] | None = None,
         n_threads: int | None = None,
         log_figures: bool = True,
+        checkpoint: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 1,
         tensorboard_log: str | None = None,
@@ -276,6 +280,7 @@ class PILCO(BaseAlgorithm):
         self.start_var_floor = float(start_var_floor)
         self.n_threads = n_threads
         self.log_figures = bool(log_figures)
+        self.checkpoint = bool(checkpoint)
         # ``load`` constructs with env=None and then restores every attribute below from the zip
         loading = self.env is None and not _init_setup_model
         self.angle_indices = (
@@ -855,7 +860,7 @@ class PILCO(BaseAlgorithm):
         start = time.perf_counter()
         self.policy.set_training_mode(True)
         result = minimise_lbfgs(
-            lambda: self.predict_trajectory(horizon, checkpoint=True).total,
+            lambda: self.predict_trajectory(horizon, checkpoint=self.checkpoint).total,
             self.policy,
             lr=lr,
             max_iter=self.policy_opt_iters,

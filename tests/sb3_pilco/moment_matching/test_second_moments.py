@@ -5,78 +5,117 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sb3_pilco.moment_matching.second_moments import block_elements, jacobians_skipped, pair_kernel_moments
+from sb3_pilco.moment_matching.gp_prediction import _pairs
+from sb3_pilco.moment_matching.second_moments import block_elements, jacobians_skipped, pair_second_moments
 
 F64 = torch.float64
 
 
-def _dense_reference(lhs, rhs, beta_l, beta_r, dense):
-    q = torch.exp(lhs @ rhs.mT)
-    weight = beta_l[..., :, None] * beta_r[..., None, :]
-    if dense is not None:
-        n_dense = dense.shape[-3]
-        pad = torch.zeros(weight.shape[:-3] + (weight.shape[-3] - n_dense,) + weight.shape[-2:], dtype=F64)
-        weight = weight - torch.cat([dense.expand(weight.shape[:-3] + dense.shape[-3:]), pad], -3)
-    return (weight * q).sum((-1, -2))
+def _reference(inputs, mean, inv_sq, log_k, t_mat, offset, beta, k_inv, pairs):
+    """Dense Q of every pair (what plain autograd would build), then the weighted sums."""
+    pa, pb = (torch.tensor(p) for p in pairs)
+    zeta = inv_sq[..., :, None, :] * (inputs - mean[..., None, :])[..., None, :, :]  # ... x E x N x F
+    za, zb = zeta[..., pa, :, :], zeta[..., pb, :, :]
+    zs = za[..., :, None, :] + zb[..., None, :, :]  # ... x P x N x N x F
+    quad = 0.5 * ((zs @ t_mat[..., None, :, :]) * zs).sum(-1)
+    log_q = offset[..., None, None] + log_k[..., pa, :, None] + log_k[..., pb, None, :] + quad
+    weight = beta[..., pa, :, None] * beta[..., pb, None, :]
+    if k_inv is not None:
+        n_out = k_inv.shape[-3]
+        pad = torch.zeros(weight.shape[:-3] + (weight.shape[-3] - n_out,) + weight.shape[-2:], dtype=F64)
+        weight = weight - torch.cat([k_inv.expand(weight.shape[:-3] + k_inv.shape[-3:]), pad], -3)
+    return (weight * log_q.exp()).sum((-1, -2))
 
 
-def _args(gen, batch, n_pairs, n_dense, n_rows, k, dense_batched):
+def _args(gen, batch, n_out, n_rows, n_in, *, dense, shared):
+    """Random arguments; ``shared`` leaves the GP parameters without batch axes."""
     rnd = lambda *s: torch.randn(*s, dtype=F64, generator=gen)  # noqa: E731
-    args = [0.4 * rnd(*batch, n_pairs, n_rows, k), 0.4 * rnd(*batch, n_pairs, n_rows, k),
-            rnd(*batch, n_pairs, n_rows), rnd(*batch, n_pairs, n_rows)]
-    dense = rnd(*(batch if dense_batched else ()), n_dense, n_rows, n_rows) if n_dense else None
-    return [a.requires_grad_() for a in args] + [None if dense is None else dense.requires_grad_()]
+    pbatch = () if shared else batch
+    n_pairs = n_out * (n_out + 1) // 2
+    a = rnd(*batch, n_pairs, n_in, n_in) * 0.3
+    args = [
+        rnd(*pbatch, n_rows, n_in),
+        rnd(*batch, n_in) * 0.5,
+        0.3 + torch.rand(*pbatch, n_out, n_in, dtype=F64, generator=gen),
+        -0.5 * torch.rand(*batch, n_out, n_rows, dtype=F64, generator=gen),
+        a @ a.mT + 0.1 * torch.eye(n_in, dtype=F64),
+        -0.2 * torch.rand(*batch, n_pairs, dtype=F64, generator=gen),
+        rnd(*pbatch, n_out, n_rows),
+    ]
+    k_inv = None
+    if dense:
+        k = rnd(*pbatch, n_out, n_rows, n_rows)
+        k_inv = 0.5 * (k + k.mT)
+    return [x.requires_grad_() for x in args] + [None if k_inv is None else k_inv.requires_grad_()]
 
 
-@pytest.mark.parametrize("batch", [(), (3,)], ids=["unbatched", "batched"])
-@pytest.mark.parametrize("n_dense,dense_batched", [(0, False), (2, False), (2, True)], ids=["rank1", "dense", "dense-b"])
-@pytest.mark.parametrize("block", [2, 10, 40, 1 << 18], ids=["rows2", "rows10", "pairs", "default"])
-def test_value_and_gradcheck(batch, n_dense, dense_batched, block):
-    # Blocks of 2 and 10 entries split each pair's rows; 40 holds one pair; the default all pairs.
+def _fn(pairs, sym):
+    def fn(x, m, il, h, t, o, b, k=None):
+        t = 0.5 * (t + t.mT)
+        return pair_second_moments(x, m, il, h, t, o, b, None if k is None else 0.5 * (k + k.mT), pairs)
+
+    return fn if sym else (lambda *a: pair_second_moments(*a[:7], a[7] if len(a) > 7 else None, pairs))
+
+
+@pytest.mark.parametrize("batch,shared", [((), True), ((2,), True), ((2,), False)], ids=["single", "shared", "batched"])
+@pytest.mark.parametrize("dense", [False, True], ids=["gp2", "gp0"])
+@pytest.mark.parametrize("block", [3, 16, 40, 1 << 18], ids=["rows3", "rows16", "pair", "default"])
+def test_value_and_gradcheck(batch, shared, dense, block):
+    # Blocks of 3 and 16 entries split each pair's rows; 40 holds one pair (N = 5); the default all pairs.
     gen = torch.Generator().manual_seed(0)
-    args = _args(gen, batch, 4, n_dense, 5, 3, dense_batched)
+    n_out = 2
+    first, second, _ = _pairs(n_out)
+    args = _args(gen, batch, n_out, 5, 2, dense=dense, shared=shared)
+    if not dense:
+        args = args[:7] + [None]
     with block_elements(block):
-        torch.testing.assert_close(pair_kernel_moments(*args), _dense_reference(*args), rtol=1e-12, atol=1e-12)
-        # fast_mode (random projections) keeps the Python block loops cheap; full mode for one batch element.
-        assert torch.autograd.gradcheck(lambda *a: pair_kernel_moments(*a), tuple(args), fast_mode=block < 40 or bool(batch))
+        value = pair_second_moments(*args, (first, second))
+        torch.testing.assert_close(value, _reference(*args, (first, second)), rtol=1e-12, atol=1e-12)
+        inputs = tuple(a for a in args if a is not None)
+        fast = block < 40 or bool(batch)  # random-projection gradcheck keeps the Python block loops cheap
+        assert torch.autograd.gradcheck(_fn((first, second), True), inputs, fast_mode=fast)
 
 
-@pytest.mark.parametrize("block", [3, 1 << 18])
-def test_symmetric_dense_pairs(block):
-    # Diagonal pairs of gp0: Q and K̃⁻¹ symmetric and β_l = β_r; the shortcut must give the same gradients.
+@pytest.mark.parametrize("dense", [False, True], ids=["gp2", "gp0"])
+def test_mean_covariance_only_path_matches_reference_gradients(dense):
+    # The hot path (dynamics GP): no gradient for inputs / lengthscales / β / K̃⁻¹, so one GEMM per pair.
     gen = torch.Generator().manual_seed(1)
-    n_out, n_rows, f = 3, 6, 2
-    zeta = 0.5 * torch.randn(n_out, n_rows, f, dtype=F64, generator=gen)
-    t_mat = torch.tensor([[0.5, 0.1], [0.1, 0.3]], dtype=F64)
-    w = 0.1 * torch.randn(n_out, n_rows, dtype=F64, generator=gen)
-    ones = torch.ones(n_out, n_rows, 1, dtype=F64)
-    lhs = torch.cat([zeta @ t_mat, (w - 0.2)[..., None], ones], -1).requires_grad_()
-    rhs = torch.cat([zeta, ones, w[..., None]], -1).requires_grad_()
-    beta = torch.randn(n_out, n_rows, dtype=F64, generator=gen)
-    beta_l, beta_r = beta.clone().requires_grad_(), beta.clone().requires_grad_()
-    a = torch.randn(n_out, n_rows, n_rows, dtype=F64, generator=gen)
-    dense = (a + a.mT).requires_grad_()
-    args = (lhs, rhs, beta_l, beta_r, dense)
-    with block_elements(block):
-        value = pair_kernel_moments(*args, dense_symmetric=True)
-        grads = torch.autograd.grad(value.sum(), args)
-    ref = _dense_reference(*args)
-    ref_grads = torch.autograd.grad(ref.sum(), args)
+    first, second, _ = _pairs(3)
+    args = _args(gen, (), 3, 7, 3, dense=dense, shared=True)
+    if not dense:
+        args[7] = None
+    for i in (0, 2, 6, 7):
+        if args[i] is not None:
+            args[i] = args[i].detach()
+    grad_args = [args[i] for i in (1, 3, 4, 5)]
+    with block_elements(20):
+        value = pair_second_moments(*args, (first, second))
+        grads = torch.autograd.grad(value.sum(), grad_args)
+    ref = _reference(*args, (first, second))
+    ref_grads = torch.autograd.grad(ref.sum(), grad_args)
     torch.testing.assert_close(value, ref, rtol=1e-12, atol=1e-12)
+    sym = lambda a: 0.5 * (a + a.mT)  # noqa: E731  (T is symmetric: only its symmetric gradient is defined)
+    grads = (grads[0], grads[1], sym(grads[2]), grads[3])
+    ref_grads = (ref_grads[0], ref_grads[1], sym(ref_grads[2]), ref_grads[3])
     for g, r in zip(grads, ref_grads, strict=True):
-        torch.testing.assert_close(g, r, rtol=1e-10, atol=1e-12)
+        torch.testing.assert_close(g, r, rtol=1e-10, atol=1e-10)
 
 
 def test_no_grad_and_skipped_jacobians_give_the_same_value():
     gen = torch.Generator().manual_seed(2)
-    args = _args(gen, (), 5, 2, 7, 4, False)
-    ref = pair_kernel_moments(*args)
+    first, second, _ = _pairs(3)
+    args = _args(gen, (), 3, 6, 2, dense=True, shared=True) + [(first, second)]
+    ref = pair_second_moments(*args)
     with torch.no_grad():
-        torch.testing.assert_close(pair_kernel_moments(*args), ref, rtol=0, atol=0)
+        torch.testing.assert_close(pair_second_moments(*args), ref, rtol=1e-13, atol=0)
     with jacobians_skipped():
-        torch.testing.assert_close(pair_kernel_moments(*args).detach(), ref.detach(), rtol=0, atol=0)
+        torch.testing.assert_close(pair_second_moments(*args).detach(), ref.detach(), rtol=1e-13, atol=0)
 
 
-def test_block_size_must_be_positive():
+def test_argument_errors():
+    gen = torch.Generator().manual_seed(3)
+    args = _args(gen, (), 2, 4, 2, dense=True, shared=True)
+    with pytest.raises(ValueError, match="first E pairs must be the diagonal"):
+        pair_second_moments(*args, ((0, 0, 1), (1, 0, 1)))
     with pytest.raises(ValueError, match="block size"), block_elements(0):
         pass
