@@ -33,7 +33,7 @@ def render_page() -> str:
         "| Import | `import heli_gym` or `gym.make(\"heli_gym:HeliCompetition-v0\")` |",
         "",
     ]
-    return "\n".join(header) + doc + "\n"
+    return "\n".join(header) + "\n" + doc + "\n"
 
 
 def main() -> None:

@@ -46,8 +46,9 @@ from collections.abc import Iterator, Sequence
 import torch
 from torch.autograd.function import once_differentiable
 
-#: Entries of Q computed per block (2**18 float64 = 2 MiB, about one core's L2 cache).
-DEFAULT_BLOCK_ELEMENTS = 1 << 18
+#: Entries of Q computed per block (2**17 float64 = 1 MiB: the block, its exponent factors and the
+#: Jacobian rows stay in a 2 MiB L2 cache; 2**16-2**18 measured within noise of each other at N = 300-1000).
+DEFAULT_BLOCK_ELEMENTS = 1 << 17
 
 _BLOCK_ELEMENTS: contextvars.ContextVar[int] = contextvars.ContextVar(
     "sb3_pilco_block_elements", default=DEFAULT_BLOCK_ELEMENTS
