@@ -66,8 +66,9 @@ class Args:
     """switch to the sparse (FITC) GP above this many transitions"""
     n_inducing: int = 300
     """inducing inputs of the sparse GP"""
-    n_threads: int = 2
-    """torch threads while learning"""
+    n_threads: int = 1
+    """torch threads while learning (1: PILCO's many small kernels gain nothing from more, and lose a lot
+    when the cores are shared)"""
     out_dir: str = "runs/fly_helicopter"
     """folder for the model, the GIF, the summary and TensorBoard logs (a sub-folder per MDP)"""
     tensorboard: bool = True

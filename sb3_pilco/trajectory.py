@@ -14,7 +14,7 @@ from sb3_pilco.common.warnings import PILCONumericalError
 from sb3_pilco.moment_matching import _validation as val
 from sb3_pilco.moment_matching.compose import Block, as_block
 from sb3_pilco.moment_matching.propagate import _propagate, propagate
-from sb3_pilco.moment_matching.second_moments import jacobians_skipped
+from sb3_pilco.moment_matching.second_moments import dense_weight, jacobians_skipped
 from sb3_pilco.moment_matching.trig import _check_indices
 from sb3_pilco.moment_matching.types import GPPosterior
 
@@ -51,6 +51,7 @@ def _step(
     cost: Block,
     angle_indices: Sequence[int],
     validate: bool,
+    dense_w: torch.Tensor | None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """One step: (μ_t, Σ_t) -> (μ_{t+1}, Σ_{t+1}, E[c(x_{t+1})], Var[c(x_{t+1})])."""
     if validate:
@@ -58,7 +59,7 @@ def _step(
         cost_out = cost(next_mean, next_cov)
     else:
         with val.skip_validation():
-            next_mean, next_cov = _propagate(mean, cov, policy, dynamics, angle_indices)
+            next_mean, next_cov = _propagate(mean, cov, policy, dynamics, angle_indices, dense_w)
             cost_out = cost(next_mean, next_cov)
     return next_mean, next_cov, cost_out.mean[..., 0], cost_out.cov[..., 0, 0]
 
@@ -115,8 +116,11 @@ def rollout(
 
     means, covs, cost_means, cost_vars = [mean0], [cov0], [], []
     mean, cov = mean0, cov0
+    dense_w = None  # W = β βᵀ − K̃⁻¹ of the dynamics GP: state-independent, formed once (after step 1's checks)
     for t in range(horizon):
-        args = (mean, cov, policy_block, dynamics, cost_block, angles, validate and t == 0)
+        if t == 1 and isinstance(dynamics, GPPosterior) and dynamics.k_inv is not None:
+            dense_w = dense_weight(dynamics.beta, dynamics.k_inv)
+        args = (mean, cov, policy_block, dynamics, cost_block, angles, validate and t == 0, dense_w)
         if use_checkpoint:
             mean, cov, c_mean, c_var = torch_checkpoint(
                 _step, *args, use_reentrant=False, context_fn=_checkpoint_contexts

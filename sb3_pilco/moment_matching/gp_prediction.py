@@ -11,7 +11,7 @@ import torch
 
 from sb3_pilco.common.warnings import PILCONumericalError
 from sb3_pilco.moment_matching import _validation as val
-from sb3_pilco.moment_matching.second_moments import pair_second_moments
+from sb3_pilco.moment_matching.second_moments import dense_weight, pair_second_moments
 from sb3_pilco.moment_matching.types import GaussianMoments, GPPosterior
 
 
@@ -48,8 +48,13 @@ def _gp_moments(
     k_inv: torch.Tensor | None,
     lengthscales: torch.Tensor,
     signal_var: torch.Tensor,
+    dense_w: torch.Tensor | None = None,
 ) -> GaussianMoments:
-    """:func:`gp_moments` without the argument checks (for inner loops)."""
+    """:func:`gp_moments` without the argument checks (for inner loops).
+
+    ``dense_w`` optionally passes :func:`~sb3_pilco.moment_matching.second_moments.dense_weight` of
+    ``(beta, k_inv)``, precomputed once per rollout.
+    """
     # High-level steps (gp0.m): 1) centred, scaled inputs; 2) mean and input-output term per output;
     # 3) second moments per pair a <= b (fused kernel); 4) assemble the covariance.
     n_out, n_in = lengthscales.shape[-2:]
@@ -94,8 +99,10 @@ def _gp_moments(
     t_mat = 0.5 * (t_mat + t_mat.transpose(-1, -2))
     half_logdet_r = chol_r.diagonal(dim1=-2, dim2=-1).log().sum(-1)  # ... x P
     log_k_mean = log_sf2[..., None] - 0.5 * nu_s.square().sum(-1)  # h_a,i = log k_a(x_i, μ), ... x E x N
+    if k_inv is not None and dense_w is None:
+        dense_w = dense_weight(beta, k_inv)  # W_a = β_a β_aᵀ − K̃_a⁻¹
     second_moment = pair_second_moments(
-        inputs, mean, sq, log_k_mean, t_mat, -half_logdet_r, beta, k_inv, (first, second)
+        inputs, mean, sq, log_k_mean, t_mat, -half_logdet_r, beta, None if k_inv is None else dense_w, (first, second)
     )  # ... x P
 
     # 4. S_ab = E[f_a f_b] − M_a M_b, plus σ_f,a² on the diagonal for gp0 (expected posterior variance).
@@ -186,6 +193,17 @@ def gp_moments(
     if val.validation_enabled():
         val.check_output("gp_moments", result.mean, result.cov, result.cross)
     return result
+
+
+def _gp_posterior_moments(
+    mean: torch.Tensor, cov: torch.Tensor, posterior: GPPosterior, dense_w: torch.Tensor | None = None
+) -> GaussianMoments:
+    """:func:`gp_posterior_moments` without the argument checks, optionally with a precomputed dense weight."""
+    result = _gp_moments(
+        mean, cov, posterior.inputs, posterior.beta, posterior.k_inv, posterior.lengthscales, posterior.signal_var,
+        dense_w,
+    )
+    return GaussianMoments(result.mean + posterior.mean_const, result.cov, result.cross)
 
 
 def gp_posterior_moments(mean: torch.Tensor, cov: torch.Tensor, posterior: GPPosterior) -> GaussianMoments:

@@ -9,7 +9,7 @@ import torch
 
 from sb3_pilco.moment_matching import _validation as val
 from sb3_pilco.moment_matching.compose import Block, append_block, as_block
-from sb3_pilco.moment_matching.gp_prediction import gp_posterior_moments
+from sb3_pilco.moment_matching.gp_prediction import _gp_posterior_moments, gp_posterior_moments
 from sb3_pilco.moment_matching.trig import _check_indices, _trig_moments
 from sb3_pilco.moment_matching.types import GaussianMoments, GPPosterior
 
@@ -30,8 +30,12 @@ def _propagate(
     policy: Block,
     dynamics: GPPosterior,
     angle_indices: Sequence[int],
+    dense_w: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`propagate` without the argument checks; ``policy`` is already a block."""
+    """:func:`propagate` without the argument checks; ``policy`` is already a block.
+
+    ``dense_w``: the dynamics GP's ``dense_weight(beta, k_inv)``, precomputed once per rollout (or None).
+    """
     # High-level steps (propagate.m): 1) trig augmentation; 2) policy; 3) dynamics GP on [input, action];
     # 4) next state x + Δ with all cross-covariances.
     n_state = mean.shape[-1]
@@ -49,9 +53,11 @@ def _propagate(
     # 3. Δ = GP(policy input, u), appended with Cov[z, Δ] = Σ_{z,in} V_Δ (step 3; deltas as targets).
     gp_in = poli + list(range(n_joint, n_joint + n_act))
     n_before = joint_mean.shape[-1]
-    joint_mean, joint_cov = append_block(
-        joint_mean, joint_cov, lambda m, s: gp_posterior_moments(m, s, dynamics), gp_in
-    )
+    if dense_w is None:
+        gp_block = lambda m, s: gp_posterior_moments(m, s, dynamics)  # noqa: E731 (validates if enabled)
+    else:
+        gp_block = lambda m, s: _gp_posterior_moments(m, s, dynamics, dense_w)  # noqa: E731
+    joint_mean, joint_cov = append_block(joint_mean, joint_cov, gp_block, gp_in)
     # 4. x_{t+1} = x_t + Δ: μ + M_Δ, Σ + S_Δ + C + Cᵀ with C = Cov[x, Δ] (step 4, P = [I ... I]).
     delta = slice(n_before, n_before + n_state)
     cov_x_delta = joint_cov[..., :n_state, delta]

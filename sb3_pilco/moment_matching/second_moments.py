@@ -30,8 +30,9 @@ the exponent GEMM; the per-point gradients (training inputs, lengthscales: e.g. 
 pseudo-inputs) add a second one (``Pᵀ ζ_a``) only when those require grad. All of it is formed in the
 forward pass while ``Q`` is in cache; what is stored is ``O(P (N + F²))`` and backward is a scaling.
 Jacobians are skipped under ``torch.no_grad`` and inside the discarded first pass of a
-``torch.utils.checkpoint`` region (:func:`jacobians_skipped`). ``∂s/∂K̃⁻¹ = −Q`` is the only gradient
-that needs ``Q`` itself; its blocks are kept only when ``k_inv`` requires grad.
+``torch.utils.checkpoint`` region (:func:`jacobians_skipped`). ``∂s/∂W = Q`` (for the diagonal pairs' dense
+weight ``W = β βᵀ − K̃⁻¹``) is the only gradient that needs ``Q`` itself; its blocks are kept only when ``W``
+requires grad.
 
 Double backward is not supported (``once_differentiable``).
 """
@@ -112,7 +113,7 @@ class _PairMoments(torch.autograd.Function):
         t_mat: torch.Tensor,  # (B, P, F, F)
         offset: torch.Tensor,  # (B, P): −½ log|R|
         beta: torch.Tensor,  # (Bb, E, N)
-        k_inv: torch.Tensor | None,  # (Bd, E, N, N): dense weights of the diagonal pairs 0..E-1
+        dense: torch.Tensor | None,  # (Bd, E, N, N): W_a = β_a β_aᵀ − K̃_a⁻¹ of the diagonal pairs 0..E-1
         first: tuple[int, ...],
         second: tuple[int, ...],
         grad_enabled: bool,
@@ -120,12 +121,12 @@ class _PairMoments(torch.autograd.Function):
         n_batch, n_in = mean.shape
         n_pairs = t_mat.shape[1]
         n_out, n_rows = log_k.shape[1:]
-        n_dense = 0 if k_inv is None else n_out
+        n_dense = 0 if dense is None else n_out
         need = ctx.needs_input_grad
         want = grad_enabled and any(need[:8])
         per_point = want and (need[0] or need[2])  # training inputs or lengthscales need grad
         want_beta = want and need[6]
-        want_q = want and k_inv is not None and need[7]
+        want_q = want and dense is not None and need[7]
         compute = want and not _SKIP_JACOBIANS.get()
         dtype, device = mean.dtype, mean.device
         new = (torch.zeros if compute else torch.empty)
@@ -142,6 +143,9 @@ class _PairMoments(torch.autograd.Function):
         pb_all = torch.tensor(second, device=device)
         budget = _BLOCK_ELEMENTS.get()
         plan = _plan(0, n_dense, n_rows, budget) + _plan(n_dense, n_pairs, n_rows, budget)
+        # One workspace for the Q blocks: a fresh large allocation per block costs page faults.
+        block_max = max((p1 - p0) * (r1 - r0) * n_rows for p0, p1, rows in plan for r0, r1 in rows)
+        workspace = None if want_q else torch.empty(block_max, dtype=dtype, device=device)
 
         off = slice(n_dense, n_pairs)  # off-diagonal pairs a < b
         for b in range(n_batch):
@@ -159,6 +163,7 @@ class _PairMoments(torch.autograd.Function):
             rhs = torch.cat([zb, ones, w[..., None]], -1)
             beta_b = _pick(beta, b)
             ba, bb = beta_b[pa_all], beta_b[pb_all]  # P x N
+            dense_w = None if dense is None else _pick(dense, b)
             if compute:
                 # right factor of the Jacobian GEMM: [ζ_b, 1] (a = b, applied to P) or [β_b ζ_b, β_b] (a < b, to Q)
                 right = torch.cat([zb, ones], -1)
@@ -167,27 +172,27 @@ class _PairMoments(torch.autograd.Function):
                 col = torch.zeros_like(u)  # β_aᵀ Q (a < b)
                 h_acc = torch.zeros_like(right) if per_point else None  # [Qᵀ(β_a ζ_a), Qᵀ β_a] (a < b)
                 left = torch.cat([za, ones], -1) * ba[..., None] if per_point else None
-                q_beta = torch.empty_like(u) if want_beta else None  # Q β (a = b)
             for p0, p1, row_blocks in plan:
-                dense = p0 < n_dense
+                is_dense = p0 < n_dense
                 for r0, r1 in row_blocks:
                     # 2. Q block: one GEMM, exponentiated in place.
-                    q = torch.bmm(lhs[p0:p1, r0:r1], rhs[p0:p1].transpose(1, 2))
+                    shape = (p1 - p0, r1 - r0, n_rows)
+                    q = torch.empty(shape, dtype=dtype, device=device) if workspace is None else (
+                        workspace[: math.prod(shape)].view(shape)
+                    )
+                    torch.bmm(lhs[p0:p1, r0:r1], rhs[p0:p1].transpose(1, 2), out=q)
                     q.exp_()
-                    if want_q and dense:
+                    if want_q and is_dense:
                         q_blocks.append(q if compute else torch.empty_like(q))
-                    if dense:
-                        assert k_inv is not None
-                        # 3a. a = b: P = Q ⊙ (β βᵀ − K̃⁻¹), value Σ P (cross moment minus trace term).
-                        weighted = torch.baddbmm(
-                            _pick(k_inv, b)[p0:p1, r0:r1], ba[p0:p1, r0:r1, None], bb[p0:p1, None, :], beta=-1.0
-                        ).mul_(q)
+                    if is_dense:
+                        assert dense_w is not None
+                        # 3a. a = b: P = Q ⊙ W with W = β βᵀ − K̃⁻¹; value Σ P (cross moment minus trace term).
+                        block_w = dense_w[p0:p1, r0:r1]
+                        weighted = q * block_w if want_q else q.mul_(block_w)
                         if not compute:
                             out[b, p0:p1] += weighted.sum((-1, -2))
                             continue
                         torch.bmm(weighted, right[p0:p1], out=prod[p0:p1, r0:r1])
-                        if q_beta is not None:
-                            q_beta[p0:p1, r0:r1] = torch.bmm(q, bb[p0:p1, :, None])[..., 0]
                         continue
                     # 3b. a < b: value β_aᵀ Q β_b, and P = diag(β_a) Q diag(β_b) enters through β.
                     if not compute:
@@ -217,7 +222,7 @@ class _PairMoments(torch.autograd.Function):
             za_tr, zb_tr = za.transpose(1, 2), zb.transpose(1, 2)
             za_r = za_tr @ r_vec[..., None]  # ζ_aᵀ r, P x F x 1
             zb_c = zb_tr @ c_vec[..., None]  # ζ_bᵀ c
-            d_t[b] = 0.5 * (za_tr * r_vec[:, None, :]) @ za + 0.5 * (zb_tr * c_vec[:, None, :]) @ zb + za_tr @ g_mat
+            d_t[b] = za_tr @ (g_mat + (0.5 * r_vec)[..., None] * za) + zb_tr @ ((0.5 * c_vec)[..., None] * zb)
             t_sym = 0.5 * (tm + tm.transpose(-1, -2))
             ils = _pick(inv_sq_ls, b)
             d_mean[b] = -(
@@ -225,10 +230,9 @@ class _PairMoments(torch.autograd.Function):
                 + ils[pb_all] * (t_sym @ zb_c + tm.transpose(-1, -2) @ za_r)[..., 0]
             )
             if want_beta:
-                assert d_beta is not None and q_beta is not None
-                d_beta[b, :n_dense, 0] = 2.0 * q_beta[:n_dense]  # ∂(βᵀQβ)/∂β = 2Qβ (Q symmetric)
+                assert d_beta is not None and q_beta_off is not None
+                d_beta[b, :n_dense] = 0.0  # β of the diagonal pairs enters through W (autograd outside)
                 d_beta[b, off, 0] = q_beta_off
-                d_beta[b, :n_dense, 1] = 0.0
                 d_beta[b, off, 1] = col[off]
             if per_point:
                 assert d_zeta is not None and h_acc is not None
@@ -239,7 +243,7 @@ class _PairMoments(torch.autograd.Function):
 
         ctx.meta = (n_batch, n_pairs, n_dense, first, second, plan, want, per_point, want_beta, want_q)
         ctx.batched = (inputs.shape[0] > 1, inv_sq_ls.shape[0] > 1, beta.shape[0] > 1,
-                       k_inv is not None and k_inv.shape[0] > 1)
+                       dense is not None and dense.shape[0] > 1)
         if want:
             ctx.save_for_backward(inputs, mean, inv_sq_ls, out, d_t, d_mean, rows_sum, cols_sum, d_beta, d_zeta,
                                   *q_blocks)
@@ -298,9 +302,18 @@ class _PairMoments(torch.autograd.Function):
                     if p0 >= n_dense:
                         continue
                     for r0, r1 in row_blocks:
-                        g_k[bd, p0:p1, r0:r1] -= grad[b, p0:p1, None, None] * next(blocks)
+                        g_k[bd, p0:p1, r0:r1] += grad[b, p0:p1, None, None] * next(blocks)
             grads[7] = g_k
         return tuple(grads)
+
+
+def dense_weight(beta: torch.Tensor, k_inv: torch.Tensor) -> torch.Tensor:
+    """``W_a = β_a β_aᵀ − K̃_a⁻¹`` (``... x E x N x N``, contiguous): the weight of the diagonal pairs of gp0.
+
+    It depends on the GP only, not on the input distribution, so a rollout forms it once
+    (:func:`sb3_pilco.trajectory.rollout`) instead of at every step.
+    """
+    return (beta[..., :, None] * beta[..., None, :] - k_inv).contiguous()
 
 
 def pair_second_moments(
@@ -311,7 +324,7 @@ def pair_second_moments(
     t_mat: torch.Tensor,
     offset: torch.Tensor,
     beta: torch.Tensor,
-    k_inv: torch.Tensor | None,
+    dense_weight: torch.Tensor | None,
     pairs: tuple[Sequence[int], Sequence[int]],
 ) -> torch.Tensor:
     r"""``s_p = Σ_ij (β_a,i β_b,j − δ_ab K̃⁻¹_a,ij) Q^{ab}_ij`` for the output pairs, without storing Q.
@@ -327,9 +340,11 @@ def pair_second_moments(
     ``log_k_mean``            ``... x E x N``          h_a,i = log k_a(x_i, μ)
     ``t_mat``                 ``... x P x F x F``      T_p = R_p⁻¹ Σ (symmetric)
     ``offset``                ``... x P``              o_p = −½ log|R_p|
-    ``beta``                  ``(...) x E x N``        β_a
-    ``k_inv``                 ``(...) x E x N x N``    K̃⁻¹_a for the diagonal pairs, or None
-    ``pairs``                 two sequences of ``P``   (a_p, b_p) with a_p ≤ b_p; if ``k_inv`` is given the
+    ``beta``                  ``(...) x E x N``        β_a (used by the pairs a < b, and by all pairs
+                                                       when ``dense_weight`` is None)
+    ``dense_weight``          ``(...) x E x N x N``    W_a = β_a β_aᵀ − K̃⁻¹_a of the diagonal pairs (gp0,
+                                                       :func:`dense_weight`), or None (gp2: W_a = β_a β_aᵀ)
+    ``pairs``                 two sequences of ``P``   (a_p, b_p) with a_p ≤ b_p; with ``dense_weight`` the
                                                        first E pairs must be (0, 0), ..., (E−1, E−1)
     ========================  =======================  ===================================================
 
@@ -337,8 +352,8 @@ def pair_second_moments(
     """
     first, second = tuple(int(a) for a in pairs[0]), tuple(int(b) for b in pairs[1])
     n_out = log_k_mean.shape[-2]
-    if k_inv is not None and (first[:n_out] != tuple(range(n_out)) or second[:n_out] != tuple(range(n_out))):
-        raise ValueError("with k_inv, the first E pairs must be the diagonal pairs (0, 0), ..., (E-1, E-1)")
+    if dense_weight is not None and (first[:n_out] != tuple(range(n_out)) or second[:n_out] != tuple(range(n_out))):
+        raise ValueError("with dense_weight, the first E pairs must be the diagonal pairs (0, 0), ..., (E-1, E-1)")
     batch = mean.shape[:-1]
     n_batch = math.prod(batch)
 
@@ -356,7 +371,7 @@ def pair_second_moments(
         t_mat.expand(batch + t_mat.shape[-3:]).reshape((n_batch,) + t_mat.shape[-3:]).contiguous(),
         offset.expand(batch + offset.shape[-1:]).reshape(n_batch, offset.shape[-1]),
         canon(beta, 2).contiguous(),
-        None if k_inv is None else canon(k_inv, 3).contiguous(),
+        None if dense_weight is None else canon(dense_weight, 3).contiguous(),
         first,
         second,
         torch.is_grad_enabled(),

@@ -46,7 +46,7 @@ def random_flight_lengths(n: int = 200, seed: int = 0) -> np.ndarray:
     return np.array(lengths)
 
 
-@pytest.mark.parametrize("cost", ["saturating", "reward_model"])
+@pytest.mark.parametrize("cost", ["saturating", pytest.param("reward_model", marks=pytest.mark.expensive)])
 def test_third_trial_flies_longer_than_random(cost):
     random_mean = random_flight_lengths().mean()
     assert 2.0 < random_mean < 5.0  # "crash in about 3 steps"
@@ -63,7 +63,7 @@ def test_third_trial_flies_longer_than_random(cost):
         policy_opt_iters=20,
         gp_train_iters=50,
         sparse_threshold=None,
-        n_threads=2,
+        n_threads=1,
         seed=0,
     )
     model.learn(total_timesteps=101, callback=lengths)

@@ -11,7 +11,7 @@ from sb3_pilco.moment_matching.second_moments import block_elements, jacobians_s
 F64 = torch.float64
 
 
-def _reference(inputs, mean, inv_sq, log_k, t_mat, offset, beta, k_inv, pairs):
+def _reference(inputs, mean, inv_sq, log_k, t_mat, offset, beta, dense, pairs):
     """Dense Q of every pair (what plain autograd would build), then the weighted sums."""
     pa, pb = (torch.tensor(p) for p in pairs)
     zeta = inv_sq[..., :, None, :] * (inputs - mean[..., None, :])[..., None, :, :]  # ... x E x N x F
@@ -20,10 +20,9 @@ def _reference(inputs, mean, inv_sq, log_k, t_mat, offset, beta, k_inv, pairs):
     quad = 0.5 * ((zs @ t_mat[..., None, :, :]) * zs).sum(-1)
     log_q = offset[..., None, None] + log_k[..., pa, :, None] + log_k[..., pb, None, :] + quad
     weight = beta[..., pa, :, None] * beta[..., pb, None, :]
-    if k_inv is not None:
-        n_out = k_inv.shape[-3]
-        pad = torch.zeros(weight.shape[:-3] + (weight.shape[-3] - n_out,) + weight.shape[-2:], dtype=F64)
-        weight = weight - torch.cat([k_inv.expand(weight.shape[:-3] + k_inv.shape[-3:]), pad], -3)
+    if dense is not None:  # the diagonal pairs use the dense weight W instead of β βᵀ
+        n_out = dense.shape[-3]
+        weight = torch.cat([dense.expand(weight.shape[:-3] + dense.shape[-3:]), weight[..., n_out:, :, :]], -3)
     return (weight * log_q.exp()).sum((-1, -2))
 
 
@@ -42,11 +41,11 @@ def _args(gen, batch, n_out, n_rows, n_in, *, dense, shared):
         -0.2 * torch.rand(*batch, n_pairs, dtype=F64, generator=gen),
         rnd(*pbatch, n_out, n_rows),
     ]
-    k_inv = None
+    weight = None
     if dense:
         k = rnd(*pbatch, n_out, n_rows, n_rows)
-        k_inv = 0.5 * (k + k.mT)
-    return [x.requires_grad_() for x in args] + [None if k_inv is None else k_inv.requires_grad_()]
+        weight = 0.5 * (k + k.mT)
+    return [x.requires_grad_() for x in args] + [None if weight is None else weight.requires_grad_()]
 
 
 def _fn(pairs, sym):
