@@ -113,7 +113,7 @@ def build_specs(args: argparse.Namespace) -> list[RunSpec]:
 
 def print_record(record: dict[str, Any]) -> None:
     """One progress line per finished run."""
-    if record["status"] != "ok":
+    if record["status"] not in ("ok", "partial"):
         last = (record["error"] or "").strip().splitlines()[-1:]
         print(f"[error] {record['run_id']}: {' '.join(last)}", flush=True)
         return

@@ -37,7 +37,12 @@ import time
 from pathlib import Path
 
 #: pilco-matlab under Octave, 1 thread (the brief's reference): (N, H) -> (J s, J + ∇J s)
-OCTAVE = {(300, 10): (0.82, 1.94), (300, 40): (3.25, 7.84), (1000, 10): (11.1, 13.2), (1000, 40): (34.1, 44.5)}
+OCTAVE = {
+    (300, 10): (0.82, 1.94),
+    (300, 40): (3.25, 7.84),
+    (1000, 10): (11.1, 13.2),
+    (1000, 40): (34.1, 44.5),
+}
 STATE, ACTION, OUTPUTS = 12, 4, 12
 CASE_BUDGET_S = 60.0
 
@@ -73,13 +78,21 @@ def build_problem(n_points: int, seed: int = 0):
     scaled = inputs[None] / lengthscales[:, None, :]  # E x N x F
     sq = scaled.square().sum(-1)
     dist = (sq[:, :, None] + sq[:, None, :] - 2.0 * scaled @ scaled.mT).clamp_min(0.0)
-    gram = signal_var[:, None, None] * torch.exp(-0.5 * dist) + noise_var[:, None, None] * torch.eye(n_points, dtype=f64)
+    gram = signal_var[:, None, None] * torch.exp(-0.5 * dist) + noise_var[:, None, None] * torch.eye(
+        n_points, dtype=f64
+    )
     chol = torch.linalg.cholesky(gram)
     k_inv = torch.cholesky_inverse(chol)
     targets = 0.05 * torch.randn(OUTPUTS, n_points, 1, dtype=f64, generator=gen)
     beta = torch.cholesky_solve(targets, chol)[..., 0]
     posterior = GPPosterior(
-        inputs, beta, 0.5 * (k_inv + k_inv.mT), lengthscales, signal_var, noise_var, torch.zeros(OUTPUTS, dtype=f64)
+        inputs,
+        beta,
+        0.5 * (k_inv + k_inv.mT),
+        lengthscales,
+        signal_var,
+        noise_var,
+        torch.zeros(OUTPUTS, dtype=f64),
     )
     policy = SquashedController(
         LinearController(STATE, ACTION, init_std=0.01, generator=gen), [-1.0] * ACTION, [1.0] * ACTION
@@ -101,7 +114,9 @@ def run_case(case: dict) -> dict:
 
     def value() -> float:
         with torch.no_grad():
-            return rollout(mean0, cov0, policy=policy, dynamics=posterior, cost=cost, horizon=horizon).total.item()
+            return rollout(
+                mean0, cov0, policy=policy, dynamics=posterior, cost=cost, horizon=horizon
+            ).total.item()
 
     def value_and_grad() -> float:
         policy.zero_grad()
@@ -141,9 +156,19 @@ def cases(args: argparse.Namespace) -> list[dict]:
     for threads in args.threads:
         for n in args.n:
             for horizon in args.horizon:
-                out.append({"N": n, "H": horizon, "sparse_M": None, "threads": threads, "repeats": args.repeats})
+                out.append(
+                    {"N": n, "H": horizon, "sparse_M": None, "threads": threads, "repeats": args.repeats}
+                )
                 if args.sparse and n > args.sparse:
-                    out.append({"N": n, "H": horizon, "sparse_M": args.sparse, "threads": threads, "repeats": args.repeats})
+                    out.append(
+                        {
+                            "N": n,
+                            "H": horizon,
+                            "sparse_M": args.sparse,
+                            "threads": threads,
+                            "repeats": args.repeats,
+                        }
+                    )
     return out
 
 
@@ -156,7 +181,8 @@ def table(records: list[dict]) -> str:
         ref = OCTAVE.get((r["N"], r["H"])) if r["sparse_M"] is None else None
         ref_s = f"{ref[0]:.2f} / {ref[1]:.2f}" if ref else ""
         lines.append(
-            f"| {r['N']} | {r['sparse_M'] or ''} | {r['H']} | {r['threads']} | {r['J_s']:.3f} | {r['J_grad_s']:.3f} "
+            f"| {r['N']} | {r['sparse_M'] or ''} | {r['H']} | {r['threads']} "
+            f"| {r['J_s']:.3f} | {r['J_grad_s']:.3f} "
             f"| {r['peak_mem_mb']:.0f} | {ref_s} |"
         )
     return "\n".join(lines)
@@ -166,7 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, nargs="+", default=[100, 300, 1000], help="GP training points N")
     parser.add_argument("--horizon", type=int, nargs="+", default=[10, 40], help="rollout horizons H")
-    parser.add_argument("--sparse", type=int, default=200, help="inducing inputs M of the sparse cases (0: none)")
+    parser.add_argument(
+        "--sparse", type=int, default=200, help="inducing inputs M of the sparse cases (0: none)"
+    )
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch intra-op threads")
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats per case (median reported)")
     parser.add_argument("--out", type=Path, required=True, help="JSON output file")
@@ -180,7 +208,10 @@ def main(argv: list[str] | None = None) -> int:
         env = dict(os.environ, OMP_NUM_THREADS=str(case["threads"]), MKL_NUM_THREADS=str(case["threads"]))
         proc = subprocess.run(
             [sys.executable, __file__, "--out", os.devnull, "--_case", json.dumps(case)],
-            env=env, capture_output=True, text=True, check=False,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=False,
         )
         if proc.returncode != 0:
             print(f"case {case} failed:\n{proc.stderr}", file=sys.stderr)

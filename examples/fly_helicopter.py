@@ -58,7 +58,7 @@ class Args:
     """horizon growth per policy optimisation"""
     max_horizon: int = 50
     """cap of the growing planning horizon"""
-    policy_opt_iters: int = 30
+    policy_opt_iters: int = 50
     """L-BFGS iterations per policy optimisation"""
     gp_train_iters: int = 100
     """L-BFGS iterations per GP output per model fit"""

@@ -1,5 +1,7 @@
-"""H-step moment-matched prediction and expected cumulative cost (pilco-matlab ``base/pred.m``,
-``base/value.m``; ``pilco_math.md`` §3(v) "Objective", §4 speed-up 5)."""
+"""H-step moment-matched prediction and expected cumulative cost.
+
+Sources: pilco-matlab ``base/pred.m``, ``base/value.m``; ``pilco_math.md`` §3(v) "Objective", §4 speed-up 5.
+"""
 
 from __future__ import annotations
 
@@ -55,7 +57,9 @@ def _step(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """One step: (μ_t, Σ_t) -> (μ_{t+1}, Σ_{t+1}, E[c(x_{t+1})], Var[c(x_{t+1})])."""
     if validate:
-        next_mean, next_cov = propagate(mean, cov, policy=policy, dynamics=dynamics, angle_indices=angle_indices)
+        next_mean, next_cov = propagate(
+            mean, cov, policy=policy, dynamics=dynamics, angle_indices=angle_indices
+        )
         cost_out = cost(next_mean, next_cov)
     else:
         with val.skip_validation():
@@ -75,12 +79,12 @@ def rollout(
     checkpoint: bool = True,
     angle_indices: Sequence[int] = (),
 ) -> Trajectory:
-    """Predict ``p(x_1), ..., p(x_H)`` by moment matching and the expected cumulative cost (pred, value).
+    r"""Predict ``p(x_1), ..., p(x_H)`` by moment matching and the expected cumulative cost (pred, value).
 
     .. math::
 
-        (\\mu_{t+1}, \\Sigma_{t+1}) = \\mathrm{propagate}(\\mu_t, \\Sigma_t), \\qquad
-        J = \\sum_{t=1}^{H} \\mathbb E[c(x_t)] \\quad (\\text{MATLAB convention: } x_0 \\text{ not counted}).
+        (\mu_{t+1}, \Sigma_{t+1}) = \mathrm{propagate}(\mu_t, \Sigma_t), \qquad
+        J = \sum_{t=1}^{H} \mathbb E[c(x_t)] \quad (\text{MATLAB convention: } x_0 \text{ not counted}).
 
     =================  ==============  ==============================================================
     input              shape           meaning
@@ -116,7 +120,9 @@ def rollout(
 
     means, covs, cost_means, cost_vars = [mean0], [cov0], [], []
     mean, cov = mean0, cov0
-    dense_w = None  # W = β βᵀ − K̃⁻¹ of the dynamics GP: state-independent, formed once (after step 1's checks)
+    dense_w = (
+        None  # W = β βᵀ − K̃⁻¹ of the dynamics GP: state-independent, formed once (after step 1's checks)
+    )
     for t in range(horizon):
         if t == 1 and isinstance(dynamics, GPPosterior) and dynamics.k_inv is not None:
             dense_w = dense_weight(dynamics.beta, dynamics.k_inv)
@@ -132,7 +138,10 @@ def rollout(
         cost_means.append(c_mean)
         cost_vars.append(c_var)
     traj = Trajectory(
-        torch.stack(means), torch.stack(covs), torch.stack(cost_means), torch.stack(cost_vars),
+        torch.stack(means),
+        torch.stack(covs),
+        torch.stack(cost_means),
+        torch.stack(cost_vars),
         torch.stack(cost_means).sum(0),
     )
     if not bool(torch.isfinite(traj.total).all() and torch.isfinite(traj.covs).all()):

@@ -43,7 +43,9 @@ def _color(algo: str) -> str:
 
 
 def _learning_runs(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    runs = [r for r in records if r["status"] == "ok" and r["family"] != "weak" and r.get("curve")]
+    runs = [
+        r for r in records if r["status"] in ("ok", "partial") and r["family"] != "weak" and r.get("curve")
+    ]
     return sorted(
         runs, key=lambda r: (ORDER.index(r["algo"]) if r["algo"] in ORDER else 99, r["mdp"], r["seed"])
     )

@@ -111,6 +111,8 @@ class SuiteCallback(BaseCallback):
     :param stop_on_success: end training at the first full-length training flight.
     :param max_wall_s: end training after this many seconds (``0``: never).
     :param label: when given, one progress line per checkpoint is printed with this prefix.
+    :param on_checkpoint: called with the callback after every checkpoint (the runner writes a partial record,
+        so a run that is killed still leaves its curve behind).
     """
 
     def __init__(
@@ -122,6 +124,7 @@ class SuiteCallback(BaseCallback):
         stop_on_success: bool = False,
         max_wall_s: float = 0.0,
         label: str | None = None,
+        on_checkpoint: Callable[[SuiteCallback], None] | None = None,
     ) -> None:
         super().__init__(verbose=0)
         self.evaluate = evaluate
@@ -131,6 +134,7 @@ class SuiteCallback(BaseCallback):
         self.stop_on_success = stop_on_success
         self.max_wall_s = max_wall_s
         self.label = label
+        self.on_checkpoint = on_checkpoint
         self.log = TrainingLog()
         self._t0 = 0.0
         self.eval_s = 0.0
@@ -191,6 +195,8 @@ class SuiteCallback(BaseCallback):
                 f"eval length {np.mean(stats.lengths):.0f}, train {self.elapsed():.0f} s",
                 flush=True,
             )
+        if self.on_checkpoint is not None:
+            self.on_checkpoint(self)
 
     def _collect_episodes(self) -> None:
         phase = self.locals.get("phase") if self.locals else None

@@ -65,7 +65,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
 
 
 def _runs_of(summary: dict[str, Any], algo: str) -> list[dict[str, Any]]:
-    return [r for r in summary["runs"] if r["algo"] == algo and r["status"] == "ok"]
+    return [r for r in summary["runs"] if r["algo"] == algo and r["status"] in ("ok", "partial")]
 
 
 def _trials_cell(summary: dict[str, Any], algo: str) -> str:
@@ -209,7 +209,7 @@ def runs_table(summary: dict[str, Any]) -> list[str]:
     ]
     rows = []
     for r in summary["runs"]:
-        if r["status"] != "ok":
+        if r["status"] not in ("ok", "partial"):
             rows.append([r["run_id"], "error: " + " ".join(r["error"] or []), *["–"] * 7])
             continue
         first = r["first_success"]
@@ -401,6 +401,9 @@ def render_results(
         "## Every run",
         "",
         *runs_table(summary),
+        "",
+        "Status `partial`: the run's process was killed; its numbers stop at its last checkpoint, which also "
+        "stands in for the final evaluation. `max_wall_s`: stopped by the wall-clock cap before the budget.",
         "",
     ]
     return "\n".join(lines)

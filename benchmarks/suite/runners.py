@@ -86,6 +86,26 @@ def effective_settings(model: Any, given: dict[str, Any]) -> dict[str, Any]:
     return settings
 
 
+def _partial_writer(spec: RunSpec, settings: dict[str, Any]) -> Callable[[SuiteCallback], None]:
+    """Write the run so far with ``status="partial"`` (the last checkpoint stands in for the final one)."""
+    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+    def write(callback: SuiteCallback) -> None:
+        last = callback.log.curve[-1]
+        final = FlightStats(
+            tuple(last["returns"]),
+            tuple(last["lengths"]),
+            tuple(n < flight_steps(spec) for n in last["lengths"]),
+        )
+        outcome = _outcome(callback, final, int(last["env_steps"]), settings, None)
+        outcome.stopped_because = "partial"
+        record = build_record(spec, outcome, None, started)
+        record["status"] = "partial"
+        write_json(Path(spec.out_dir) / "runs" / f"{spec.run_id}.json", record)
+
+    return write
+
+
 def _model_file(spec: RunSpec) -> Path:
     return Path(spec.out_dir) / "models" / spec.run_id
 
@@ -176,6 +196,7 @@ def run_sb3(spec: RunSpec) -> RunOutcome:
         stop_on_success=spec.stop_on_success,
         max_wall_s=spec.max_wall_s,
         label=spec.run_id,
+        on_checkpoint=_partial_writer(spec, kwargs),
     )
     model.learn(total_timesteps=spec.budget_steps, callback=callback)
     final = _evaluator(spec, predict, spec.eval_episodes)()
@@ -235,6 +256,7 @@ def run_pilco(spec: RunSpec) -> RunOutcome:
         stop_on_success=spec.stop_on_success,
         max_wall_s=spec.max_wall_s,
         label=spec.run_id,
+        on_checkpoint=_partial_writer(spec, {"policy": policy, **kwargs}),
     )
     model.learn(total_timesteps=spec.budget_steps, callback=callback)
     final = _evaluator(spec, predict, spec.eval_episodes)()

@@ -23,6 +23,8 @@ _EVAL_KEYS = (
     "n_flights",
 )
 RL_FAMILIES = ("sac", "ppo")
+#: Statuses whose numbers count: finished runs, and runs killed after a checkpoint (their last one stands in).
+USABLE = ("ok", "partial")
 
 
 def _eval_view(point: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -76,7 +78,7 @@ def _stats(values: Sequence[float]) -> dict[str, float] | None:
 
 def group_stats(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Aggregates of the rows of one algorithm (successful-run statistics only over runs that succeeded)."""
-    ok = [r for r in rows if r["status"] == "ok"]
+    ok = [r for r in rows if r["status"] in USABLE]
     succ = [r for r in ok if r["first_success"] is not None]
     best = [r["best_eval"]["return_mean"] for r in ok if r["best_eval"]]
     final = [r["final_eval"]["return_mean"] for r in ok if r["final_eval"]]
@@ -113,8 +115,8 @@ def data_efficiency_ratio(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     Compared on the MDPs both sides ran. When no SAC/PPO run flew a full flight, the ratio is a lower bound
     (their largest budget over PILCO's median); when PILCO never did, there is no ratio.
     """
-    pilco = [r for r in rows if r["family"] == "pilco" and r["status"] == "ok"]
-    rl = [r for r in rows if r["family"] in RL_FAMILIES and r["status"] == "ok"]
+    pilco = [r for r in rows if r["family"] == "pilco" and r["status"] in USABLE]
+    rl = [r for r in rows if r["family"] in RL_FAMILIES and r["status"] in USABLE]
     common = {r["mdp"] for r in pilco} & {r["mdp"] for r in rl}
     result: dict[str, Any] = {
         "mdps": sorted(common),

@@ -1,4 +1,4 @@
-"""Base class of the PILCO controllers (policies as moment-matching blocks; ``pilco_math.md`` §3(ii)-(iii))."""
+"""Base class of the PILCO controllers (policies as blocks; pilco_math §3(ii)-(iii))."""
 
 from __future__ import annotations
 
@@ -64,6 +64,7 @@ class Controller(nn.Module, abc.ABC):
         return {"class": f"{cls.__module__}:{cls.__qualname__}", "kwargs": self.init_kwargs()}
 
     def extra_repr(self) -> str:
+        """Dimensions, for ``repr``."""
         return f"state_dim={self.state_dim}, action_dim={self.action_dim}"
 
 

@@ -14,7 +14,7 @@ from sb3_pilco.moment_matching.types import GaussianMoments
 
 
 class LinearController(Controller):
-    """Affine policy ``u = W x + b``; its moments are exact (:func:`~sb3_pilco.moment_matching.linear_moments`).
+    """Affine policy ``u = W x + b``; exact moments (:func:`~sb3_pilco.moment_matching.linear_moments`).
 
     Initialisation as the helicopter agent (``pilco_math.md`` §7): ``W ~ init_std · N(0, 1)``, ``b = 0``.
 
@@ -27,7 +27,12 @@ class LinearController(Controller):
     """
 
     def __init__(
-        self, state_dim: int, action_dim: int, *, init_std: float = 0.01, generator: torch.Generator | None = None
+        self,
+        state_dim: int,
+        action_dim: int,
+        *,
+        init_std: float = 0.01,
+        generator: torch.Generator | None = None,
     ) -> None:
         super().__init__(state_dim, action_dim)
         if init_std < 0:
@@ -46,4 +51,5 @@ class LinearController(Controller):
         return linear_moments(mean, cov, weight=self.weight, bias=self.bias)
 
     def init_kwargs(self) -> dict[str, Any]:
+        """Constructor arguments (plain Python values); see :meth:`Controller.init_kwargs`."""
         return {"state_dim": self.state_dim, "action_dim": self.action_dim, "init_std": self.init_std}

@@ -1,5 +1,7 @@
-"""RBF-network controller, the deterministic mean of a GP (pilco-matlab ``control/congp.m`` with
-``gp/gp2.m``; ``pilco_math.md`` §3(iii))."""
+"""RBF-network controller, the deterministic mean of a GP.
+
+Sources: pilco-matlab ``control/congp.m`` with ``gp/gp2.m``; ``pilco_math.md`` §3(iii).
+"""
 
 from __future__ import annotations
 
@@ -16,12 +18,12 @@ from sb3_pilco.moment_matching.types import GaussianMoments
 
 
 class RBFController(Controller):
-    """``π_a(x) = Σ_i β_{a,i} k_a(x_i, x)``: the posterior mean of a GP through pseudo-data (congp).
+    r"""``π_a(x) = Σ_i β_{a,i} k_a(x_i, x)``: the posterior mean of a GP through pseudo-data (congp).
 
     .. math::
 
-        k_a(x, x') = \\exp\\big(-\\tfrac12 (x - x')^\\top \\Lambda_a^{-1} (x - x')\\big), \\qquad
-        \\beta_a = (K_a + \\sigma_\\varepsilon^2 I)^{-1} Y_{:,a},
+        k_a(x, x') = \exp\big(-\tfrac12 (x - x')^\top \Lambda_a^{-1} (x - x')\big), \qquad
+        \beta_a = (K_a + \sigma_\varepsilon^2 I)^{-1} Y_{:,a},
 
     with σ_f = 1 and σ_ε = ``numerics.rbf_policy_noise_std`` (0.01) fixed, as ``congp.m`` overwrites them
     "to avoid numerical problems". β is recomputed from the parameters by :meth:`beta` (once per objective
@@ -62,8 +64,14 @@ class RBFController(Controller):
         if int(n_basis) < 1:
             raise ValueError(f"n_basis must be >= 1, got {n_basis}")
         self.n_basis = int(n_basis)
-        mean = torch.zeros(state_dim, dtype=DTYPE) if init_mean is None else torch.as_tensor(init_mean, dtype=DTYPE)
-        cov = torch.eye(state_dim, dtype=DTYPE) if init_cov is None else torch.as_tensor(init_cov, dtype=DTYPE)
+        mean = (
+            torch.zeros(state_dim, dtype=DTYPE)
+            if init_mean is None
+            else torch.as_tensor(init_mean, dtype=DTYPE)
+        )
+        cov = (
+            torch.eye(state_dim, dtype=DTYPE) if init_cov is None else torch.as_tensor(init_cov, dtype=DTYPE)
+        )
         if mean.shape != (state_dim,):
             raise ValueError(f"init_mean must have shape ({state_dim},), got {tuple(mean.shape)}")
         if cov.shape != (state_dim, state_dim):
@@ -118,11 +126,13 @@ class RBFController(Controller):
             lengthscales=self.lengthscales,
             signal_var=torch.ones(self.action_dim, dtype=mean.dtype, device=mean.device),
         )
-        jitter = get_settings().rbf_policy_jitter * torch.eye(self.action_dim, dtype=mean.dtype, device=mean.device)
+        jitter = get_settings().rbf_policy_jitter * torch.eye(
+            self.action_dim, dtype=mean.dtype, device=mean.device
+        )
         return GaussianMoments(out.mean, out.cov + jitter, out.cross)
 
     def moments(self, mean: torch.Tensor, cov: torch.Tensor) -> GaussianMoments:
-        """gp2 moments plus 1e-6 jitter: ``mean (... x U)``, ``cov (... x U x U)``, ``cross (... x D x U)``."""
+        """gp2 moments + 1e-6 jitter: ``mean (... x U)``, ``cov (... x U x U)``, ``cross (... x D x U)``."""
         return self._moments_with(self.beta(), mean, cov)
 
     def moments_fn(self) -> Block:
@@ -131,6 +141,7 @@ class RBFController(Controller):
         return lambda mean, cov: self._moments_with(beta, mean, cov)
 
     def init_kwargs(self) -> dict[str, Any]:
+        """Constructor arguments (plain Python values); see :meth:`Controller.init_kwargs`."""
         return {
             "state_dim": self.state_dim,
             "action_dim": self.action_dim,

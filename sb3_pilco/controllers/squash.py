@@ -1,5 +1,7 @@
-"""Bounded actions: a controller followed by the sine squash (pilco-matlab ``control/conCat.m`` with
-``util/gSat.m``; ``pilco_math.md`` §3(iv), §3(vi))."""
+"""Bounded actions: a controller followed by the sine squash.
+
+Sources: pilco-matlab ``control/conCat.m`` with ``util/gSat.m``; ``pilco_math.md`` §3(iv), §3(vi).
+"""
 
 from __future__ import annotations
 
@@ -29,7 +31,13 @@ class SquashedController(Controller):
     :param trapezoid: gSat (True) or gSin (False).
     """
 
-    def __init__(self, controller: Controller | dict[str, Any], low: Any, high: Any, trapezoid: bool = True) -> None:
+    controller: Controller
+    low: torch.Tensor
+    high: torch.Tensor
+
+    def __init__(
+        self, controller: Controller | dict[str, Any], low: Any, high: Any, trapezoid: bool = True
+    ) -> None:
         inner = controller_from_spec(controller) if isinstance(controller, dict) else controller
         if not isinstance(inner, Controller):
             raise TypeError(f"controller must be a Controller or its spec, got {type(controller).__name__}")
@@ -76,6 +84,7 @@ class SquashedController(Controller):
         return lambda mean, cov: self._squash(inner(mean, cov))
 
     def init_kwargs(self) -> dict[str, Any]:
+        """Constructor arguments (plain Python values); see :meth:`Controller.init_kwargs`."""
         return {
             "controller": self.controller.spec(),
             "low": self.low.tolist(),

@@ -1,4 +1,4 @@
-"""Saturating cost ``1 − exp(−½ (x − z)ᵀ W (x − z))`` (pilco-matlab ``loss/lossSat.m``; ``pilco_math.md`` §3(v))."""
+"""Saturating cost ``1 − exp(−½ (x − z)ᵀ W (x − z))`` (``loss/lossSat.m``; pilco_math §3(v))."""
 
 from __future__ import annotations
 
@@ -41,14 +41,15 @@ def _saturating_cost_moments(
 def saturating_cost_moments(
     mean: torch.Tensor, cov: torch.Tensor, *, target: torch.Tensor, weight: torch.Tensor
 ) -> GaussianMoments:
-    """Mean, variance and input-output term of the saturating cost for ``x ~ N(m, S)`` (lossSat).
+    r"""Mean, variance and input-output term of the saturating cost for ``x ~ N(m, S)`` (lossSat).
 
     .. math::
 
-        c(x) &= 1 - \\exp\\big(-\\tfrac12 (x - z)^\\top W (x - z)\\big), \\qquad r = m - z, \\\\
-        \\mathbb E[c] &= 1 - |I + SW|^{-1/2} \\exp\\big(-\\tfrac12 r^\\top W (I + SW)^{-1} r\\big), \\\\
-        \\mathrm{Var}[c] &= |I + 2SW|^{-1/2} \\exp\\big(-r^\\top W (I + 2SW)^{-1} r\\big) - (1 - \\mathbb E[c])^2, \\\\
-        V_c &= (1 - \\mathbb E[c]) \\, W (I + SW)^{-1} r.
+        c(x) &= 1 - \exp\big(-\tfrac12 (x - z)^\top W (x - z)\big), \qquad r = m - z, \\
+        \mathbb E[c] &= 1 - |I + SW|^{-1/2} \exp\big(-\tfrac12 r^\top W (I + SW)^{-1} r\big), \\
+        \mathrm{Var}[c] &= |I + 2SW|^{-1/2} \exp\big(-r^\top W (I + 2SW)^{-1} r\big)
+                           - (1 - \mathbb E[c])^2, \\
+        V_c &= (1 - \mathbb E[c]) \, W (I + SW)^{-1} r.
 
     The variance is set to 0 below ``numerics.cost_var_floor`` (1e-12, as ``lossSat.m``).
 
@@ -89,11 +90,18 @@ class SaturatingCost(nn.Module):
         helicopter uses W₀ = I, width 1, ``pilco_math.md`` §7).
     """
 
-    def __init__(self, target: torch.Tensor, weight: torch.Tensor | None = None, *, width: float = 1.0) -> None:
+    target: torch.Tensor
+    weight: torch.Tensor
+
+    def __init__(
+        self, target: torch.Tensor, weight: torch.Tensor | None = None, *, width: float = 1.0
+    ) -> None:
         super().__init__()
         target_t = torch.as_tensor(target, dtype=DTYPE).clone()
         dim = target_t.shape[-1]
-        weight_t = torch.eye(dim, dtype=DTYPE) if weight is None else torch.as_tensor(weight, dtype=DTYPE).clone()
+        weight_t = (
+            torch.eye(dim, dtype=DTYPE) if weight is None else torch.as_tensor(weight, dtype=DTYPE).clone()
+        )
         if target_t.dim() != 1:
             raise ValueError(f"target must have shape (D,), got {tuple(target_t.shape)}")
         if weight_t.shape != (dim, dim):

@@ -26,13 +26,13 @@ class SinCosMoments(NamedTuple):
 
 
 def sin_cos_moments(mean: torch.Tensor, cov: torch.Tensor, *, need_cos: bool = True) -> SinCosMoments:
-    """Exact moments of ``sin z``, ``cos z`` (gSin.m, gTrig.m), from E cos w = exp(−Var w / 2) cos E w.
+    r"""Exact moments of ``sin z``, ``cos z`` (gSin.m, gTrig.m), from E cos w = exp(−Var w / 2) cos E w.
 
     .. math::
 
-        \\mathrm{Cov}(\\sin z_i, \\sin z_j) = \\tfrac12 q_{ij}\\big[(e^{v_{ij}} - 1)\\cos(m_i - m_j)
-                                               - (e^{-v_{ij}} - 1)\\cos(m_i + m_j)\\big],
-        \\quad q_{ij} = e^{-(v_{ii} + v_{jj})/2},
+        \mathrm{Cov}(\sin z_i, \sin z_j) = \tfrac12 q_{ij}\big[(e^{v_{ij}} - 1)\cos(m_i - m_j)
+                                               - (e^{-v_{ij}} - 1)\cos(m_i + m_j)\big],
+        \quad q_{ij} = e^{-(v_{ii} + v_{jj})/2},
 
     and likewise for cos-cos (``+`` sign) and sin-cos (sin of the sum and difference). ``expm1`` keeps the
     small-variance case (Σ₀ = 1e-4 I for the helicopter) accurate, and gives exactly 0 at Σ = 0.

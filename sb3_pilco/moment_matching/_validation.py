@@ -95,13 +95,19 @@ def check_gaussian(mean: object, cov: object, *, dim: int | None = None) -> int:
             f"cov must have shape (..., {d}, {d}) with the batch shape of mean {tuple(mean_t.shape[:-1])}, "
             f"got {tuple(cov_t.shape)}"
         )
+    check_symmetric(cov_t, "cov")
     if cov_t.numel():
-        scale = cov_t.abs().amax().clamp_min(1e-300)
-        if bool(((cov_t - cov_t.transpose(-1, -2)).abs().amax() > 1e-8 * scale).item()):
-            raise ValueError("cov must be symmetric; symmetrise it with (S + S.mT) / 2")
         if bool((cov_t.diagonal(dim1=-2, dim2=-1) < 0).any()):
             raise ValueError("cov has a negative variance on its diagonal; it is not a covariance")
     return d
+
+
+def check_symmetric(value: torch.Tensor, name: str, *, rtol: float = 1e-8) -> None:
+    """Raise :class:`ValueError` unless ``value (..., K, K)`` is symmetric to ``rtol`` of its largest entry."""
+    if value.numel():
+        scale = value.abs().amax().clamp_min(1e-300)
+        if bool(((value - value.transpose(-1, -2)).abs().amax() > rtol * scale).item()):
+            raise ValueError(f"{name} must be symmetric; symmetrise it with (A + A.mT) / 2")
 
 
 def check_batch_compatible(mean: torch.Tensor, **params: tuple[torch.Tensor | None, int]) -> None:

@@ -1,5 +1,7 @@
-"""Composition of moment-matching blocks (pilco-matlab ``control/conCat.m`` and the ``fillIn`` pattern of
-``base/propagated.m``; ``pilco_math.md`` §3(vi)).
+"""Composition of moment-matching blocks.
+
+Sources: pilco-matlab ``control/conCat.m`` and the ``fillIn`` pattern of ``base/propagated.m``;
+``pilco_math.md`` §3(vi).
 
 A *block* is any callable ``(mean (... x D), cov (... x D x D)) -> GaussianMoments`` whose ``cross`` is
 ``Σ⁻¹ Cov[x, y]`` (``... x D x K``). By Stein's lemma (``pilco_math.md`` §3, key identity) the cross term
@@ -35,16 +37,18 @@ def as_block(obj: Any) -> Block:
         return obj.moments
     if callable(obj):
         return obj
-    raise TypeError(f"expected a block (callable (mean, cov) -> GaussianMoments) or a controller, got {obj!r}")
+    raise TypeError(
+        f"expected a block (callable (mean, cov) -> GaussianMoments) or a controller, got {obj!r}"
+    )
 
 
 def chain(mean: torch.Tensor, cov: torch.Tensor, first: Block, second: Block) -> GaussianMoments:
-    """Moments of ``second(first(x))`` for ``x ~ N(mean, cov)`` under the Gaussian approximation (conCat).
+    r"""Moments of ``second(first(x))`` for ``x ~ N(mean, cov)`` under the Gaussian approximation (conCat).
 
     .. math::
 
-        (M_v, S_v, V_v) = \\mathrm{first}(\\mu, \\Sigma), \\quad (M, S, V_u) = \\mathrm{second}(M_v, S_v),
-        \\quad V = V_v V_u.
+        (M_v, S_v, V_v) = \mathrm{first}(\mu, \Sigma), \quad (M, S, V_u) = \mathrm{second}(M_v, S_v),
+        \quad V = V_v V_u.
 
     Shapes: ``mean (... x D)``, ``cov (... x D x D)``; output ``mean (... x K)``, ``cov (... x K x K)``,
     ``cross (... x D x K)``. Exact when ``first`` is affine (its output is then Gaussian).
@@ -60,16 +64,16 @@ def append_block(
     block: Block,
     input_indices: Sequence[int] | torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Append a block's output y to a joint Gaussian over z, with all cross-covariances (fillIn).
+    r"""Append a block's output y to a joint Gaussian over z, with all cross-covariances (fillIn).
 
     The block reads the entries ``input_indices`` of z (x = z_in); then
 
     .. math::
 
-        \\mathrm{Cov}[z, y] = \\Sigma_{z, \\mathrm{in}} V, \\qquad
-        \\begin{bmatrix} \\mu \\\\ M \\end{bmatrix}, \\quad
-        \\begin{bmatrix} \\Sigma & \\Sigma_{z,\\mathrm{in}} V \\\\ V^\\top \\Sigma_{\\mathrm{in}, z} & S
-        \\end{bmatrix}.
+        \mathrm{Cov}[z, y] = \Sigma_{z, \mathrm{in}} V, \qquad
+        \begin{bmatrix} \mu \\ M \end{bmatrix}, \quad
+        \begin{bmatrix} \Sigma & \Sigma_{z,\mathrm{in}} V \\ V^\top \Sigma_{\mathrm{in}, z} & S
+        \end{bmatrix}.
 
     ===================  ===================  ============================
     input                shape                meaning

@@ -61,8 +61,13 @@ def _gp_moments(
     first, second, index = _pairs(n_out)
     # Broadcast the input to the joint batch shape of all arguments (several policies at once).
     batch = torch.broadcast_shapes(
-        mean.shape[:-1], cov.shape[:-2], inputs.shape[:-2], beta.shape[:-2], lengthscales.shape[:-2],
-        signal_var.shape[:-1], () if k_inv is None else k_inv.shape[:-3],
+        mean.shape[:-1],
+        cov.shape[:-2],
+        inputs.shape[:-2],
+        beta.shape[:-2],
+        lengthscales.shape[:-2],
+        signal_var.shape[:-1],
+        () if k_inv is None else k_inv.shape[:-3],
     )
     mean = mean.expand(batch + mean.shape[-1:])
     cov = cov.expand(batch + cov.shape[-2:])
@@ -102,7 +107,15 @@ def _gp_moments(
     if k_inv is not None and dense_w is None:
         dense_w = dense_weight(beta, k_inv)  # W_a = β_a β_aᵀ − K̃_a⁻¹
     second_moment = pair_second_moments(
-        inputs, mean, sq, log_k_mean, t_mat, -half_logdet_r, beta, None if k_inv is None else dense_w, (first, second)
+        inputs,
+        mean,
+        sq,
+        log_k_mean,
+        t_mat,
+        -half_logdet_r,
+        beta,
+        None if k_inv is None else dense_w,
+        (first, second),
     )  # ... x P
 
     # 4. S_ab = E[f_a f_b] − M_a M_b, plus σ_f,a² on the diagonal for gp0 (expected posterior variance).
@@ -181,12 +194,17 @@ def gp_moments(
         n_out = beta.shape[-2]
         if k_inv is not None:
             val.check_tensor(k_inv, "k_inv", [n_out, n_pts, n_pts])
+            val.check_symmetric(k_inv, "k_inv")
         val.check_tensor(lengthscales, "lengthscales", [n_out, n_in])
         val.check_tensor(signal_var, "signal_var", [n_out])
         val.check_positive(lengthscales, "lengthscales")
         val.check_positive(signal_var, "signal_var")
         val.check_batch_compatible(
-            mean, inputs=(inputs, 2), beta=(beta, 2), k_inv=(k_inv, 3), lengthscales=(lengthscales, 2),
+            mean,
+            inputs=(inputs, 2),
+            beta=(beta, 2),
+            k_inv=(k_inv, 3),
+            lengthscales=(lengthscales, 2),
             signal_var=(signal_var, 1),
         )
     result = _gp_moments(mean, cov, inputs, beta, k_inv, lengthscales, signal_var)
@@ -198,9 +216,15 @@ def gp_moments(
 def _gp_posterior_moments(
     mean: torch.Tensor, cov: torch.Tensor, posterior: GPPosterior, dense_w: torch.Tensor | None = None
 ) -> GaussianMoments:
-    """:func:`gp_posterior_moments` without the argument checks, optionally with a precomputed dense weight."""
+    """The unchecked :func:`gp_posterior_moments`, optionally with a precomputed dense weight."""
     result = _gp_moments(
-        mean, cov, posterior.inputs, posterior.beta, posterior.k_inv, posterior.lengthscales, posterior.signal_var,
+        mean,
+        cov,
+        posterior.inputs,
+        posterior.beta,
+        posterior.k_inv,
+        posterior.lengthscales,
+        posterior.signal_var,
         dense_w,
     )
     return GaussianMoments(result.mean + posterior.mean_const, result.cov, result.cross)

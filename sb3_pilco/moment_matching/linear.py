@@ -23,11 +23,11 @@ def _linear_moments(
 def linear_moments(
     mean: torch.Tensor, cov: torch.Tensor, *, weight: torch.Tensor, bias: torch.Tensor
 ) -> GaussianMoments:
-    """Moments of ``u = W x + b`` for ``x ~ N(μ, Σ)`` (exact; conlin).
+    r"""Moments of ``u = W x + b`` for ``x ~ N(μ, Σ)`` (exact; conlin).
 
     .. math::
 
-        M = W\\mu + b, \\qquad S = W \\Sigma W^\\top, \\qquad V = \\Sigma^{-1}\\mathrm{Cov}[x, u] = W^\\top.
+        M = W\mu + b, \qquad S = W \Sigma W^\top, \qquad V = \Sigma^{-1}\mathrm{Cov}[x, u] = W^\top.
 
     ===========  =================  ============================
     input        shape              meaning

@@ -1,5 +1,7 @@
-"""One step of the moment-matched state distribution (pilco-matlab ``base/propagate.m``;
-``pilco_math.md`` §3(i) "state update" and §3(vi))."""
+"""One step of the moment-matched state distribution.
+
+Sources: pilco-matlab ``base/propagate.m``; ``pilco_math.md`` §3(i) "state update" and §3(vi).
+"""
 
 from __future__ import annotations
 
@@ -42,7 +44,9 @@ def _propagate(
     angles = [int(i) for i in angle_indices]
     # 1. Joint over [x; sin θ, cos θ] (propagate.m step 1).
     if angles:
-        joint_mean, joint_cov = append_block(mean, cov, lambda m, s: _trig_moments(m, s, angles), range(n_state))
+        joint_mean, joint_cov = append_block(
+            mean, cov, lambda m, s: _trig_moments(m, s, angles), range(n_state)
+        )
     else:
         joint_mean, joint_cov = mean, cov
     poli = policy_input_indices(n_state, angles)
@@ -90,7 +94,8 @@ def check_policy_output(moments: GaussianMoments, policy_in: int) -> int:
     n_act = moments.mean.shape[-1]
     if moments.cov.shape[-2:] != (n_act, n_act) or moments.cross.shape[-2:] != (policy_in, n_act):
         raise ValueError(
-            f"the policy block returned cov {tuple(moments.cov.shape)} and cross {tuple(moments.cross.shape)}; "
+            f"the policy block returned cov {tuple(moments.cov.shape)} and "
+            f"cross {tuple(moments.cross.shape)}; "
             f"expected (..., {n_act}, {n_act}) and (..., {policy_in}, {n_act})"
         )
     return n_act
@@ -104,7 +109,7 @@ def propagate(
     dynamics: GPPosterior,
     angle_indices: Sequence[int] = (),
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Moment-matched distribution of the next state ``x_{t+1} = x_t + Δ(x̃_t, π(x̃_t))``.
+    r"""Moment-matched distribution of the next state ``x_{t+1} = x_t + Δ(x̃_t, π(x̃_t))``.
 
     ``x̃`` is the policy input: the state with the raw angles replaced by ``[sin θ, cos θ]``
     (:mod:`sb3_pilco.moment_matching.trig`); without angles, the state itself. The GP input is
@@ -112,9 +117,9 @@ def propagate(
 
     .. math::
 
-        \\mu_{t+1} = \\mu_t + M_\\Delta, \\qquad
-        \\Sigma_{t+1} = \\Sigma_t + S_\\Delta + C + C^\\top, \\quad C = \\mathrm{Cov}[x_t, \\Delta]
-                       = \\Sigma_{x, [\\tilde x, u]} V_\\Delta.
+        \mu_{t+1} = \mu_t + M_\Delta, \qquad
+        \Sigma_{t+1} = \Sigma_t + S_\Delta + C + C^\top, \quad C = \mathrm{Cov}[x_t, \Delta]
+                       = \Sigma_{x, [\tilde x, u]} V_\Delta.
 
     =================  ==============  ===============================================
     input              shape           meaning

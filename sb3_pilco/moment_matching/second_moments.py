@@ -23,7 +23,8 @@ three GEMMs per pair. Here ``Q`` is computed in blocks of about :data:`DEFAULT_B
     \quad \partial s/\partial T = \tfrac12 \zeta_a^\top \mathrm{diag}(r) \zeta_a
     + \tfrac12 \zeta_b^\top \mathrm{diag}(c) \zeta_b + \zeta_a^\top P \zeta_b, \\
     \partial s/\partial \mu = -\Lambda_a^{-1}\big(\bar T \zeta_a^\top r + T \zeta_b^\top c\big)
-    - \Lambda_b^{-1}\big(\bar T \zeta_b^\top c + T^\top \zeta_a^\top r\big), \quad \bar T = \tfrac12 (T + T^\top),
+    - \Lambda_b^{-1}\big(\bar T \zeta_b^\top c + T^\top \zeta_a^\top r\big),
+    \quad \bar T = \tfrac12 (T + T^\top),
 
 so the gradient with respect to the input mean and covariance needs one GEMM per pair (``P ζ_b``) besides
 the exponent GEMM; the per-point gradients (training inputs, lengthscales: e.g. the RBF policy's
@@ -43,6 +44,7 @@ import contextlib
 import contextvars
 import math
 from collections.abc import Iterator, Sequence
+from typing import Any
 
 import torch
 from torch.autograd.function import once_differentiable
@@ -51,10 +53,21 @@ from torch.autograd.function import once_differentiable
 #: Jacobian rows stay in a 2 MiB L2 cache; 2**16-2**18 measured within noise of each other at N = 300-1000).
 DEFAULT_BLOCK_ELEMENTS = 1 << 17
 
-_BLOCK_ELEMENTS: contextvars.ContextVar[int] = contextvars.ContextVar(
-    "sb3_pilco_block_elements", default=DEFAULT_BLOCK_ELEMENTS
+_BLOCK_ELEMENTS: contextvars.ContextVar[int | None] = contextvars.ContextVar(
+    "sb3_pilco_block_elements", default=None
 )
-_SKIP_JACOBIANS: contextvars.ContextVar[bool] = contextvars.ContextVar("sb3_pilco_skip_jacobians", default=False)
+_SKIP_JACOBIANS: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "sb3_pilco_skip_jacobians", default=False
+)
+
+
+def _block_budget() -> int:
+    """Entries of Q per block: :func:`block_elements` if set, else the default times the intra-op threads.
+
+    Every core has its own L2, and fewer, larger blocks mean fewer parallel regions.
+    """
+    value = _BLOCK_ELEMENTS.get()
+    return value if value is not None else DEFAULT_BLOCK_ELEMENTS * max(1, torch.get_num_threads())
 
 
 @contextlib.contextmanager
@@ -85,7 +98,7 @@ def jacobians_skipped() -> Iterator[None]:
 
 
 def _plan(first: int, stop: int, n_rows: int, budget: int) -> list[tuple[int, int, list[tuple[int, int]]]]:
-    """Pair groups ``(p0, p1, row_blocks)`` covering pairs ``first..stop-1``; each block ≈ ``budget`` entries."""
+    """Pair groups ``(p0, p1, row_blocks)`` over pairs ``first..stop-1``; blocks of ≈ ``budget`` entries."""
     per_pair = n_rows * n_rows
     if per_pair <= budget:
         step = max(1, budget // per_pair)
@@ -105,7 +118,7 @@ class _PairMoments(torch.autograd.Function):
 
     @staticmethod
     def forward(  # type: ignore[override]
-        ctx: torch.autograd.function.FunctionCtx,
+        ctx: Any,
         inputs: torch.Tensor,  # (Bx, N, F)
         mean: torch.Tensor,  # (B, F)
         inv_sq_ls: torch.Tensor,  # (Bl, E, F): Λ⁻¹ diagonals
@@ -129,7 +142,7 @@ class _PairMoments(torch.autograd.Function):
         want_q = want and dense is not None and need[7]
         compute = want and not _SKIP_JACOBIANS.get()
         dtype, device = mean.dtype, mean.device
-        new = (torch.zeros if compute else torch.empty)
+        new = torch.zeros if compute else torch.empty
         out = torch.zeros(n_batch, n_pairs, dtype=dtype, device=device)
         if want:
             d_t = new(n_batch, n_pairs, n_in, n_in, dtype=dtype, device=device)
@@ -141,7 +154,7 @@ class _PairMoments(torch.autograd.Function):
         q_blocks: list[torch.Tensor] = []
         pa_all = torch.tensor(first, device=device)
         pb_all = torch.tensor(second, device=device)
-        budget = _BLOCK_ELEMENTS.get()
+        budget = _block_budget()
         plan = _plan(0, n_dense, n_rows, budget) + _plan(n_dense, n_pairs, n_rows, budget)
         # One workspace for the Q blocks: a fresh large allocation per block costs page faults.
         block_max = max((p1 - p0) * (r1 - r0) * n_rows for p0, p1, rows in plan for r0, r1 in rows)
@@ -165,7 +178,7 @@ class _PairMoments(torch.autograd.Function):
             ba, bb = beta_b[pa_all], beta_b[pb_all]  # P x N
             dense_w = None if dense is None else _pick(dense, b)
             if compute:
-                # right factor of the Jacobian GEMM: [ζ_b, 1] (a = b, applied to P) or [β_b ζ_b, β_b] (a < b, to Q)
+                # right GEMM factor: [ζ_b, 1] (a = b, times P) or [β_b ζ_b, β_b] (a < b, times Q)
                 right = torch.cat([zb, ones], -1)
                 right[off] *= bb[off, :, None]
                 prod = torch.empty_like(right)  # rows: [P ζ_b, P 1] (a = b) or [Q(β_b ζ_b), Q β_b] (a < b)
@@ -177,8 +190,10 @@ class _PairMoments(torch.autograd.Function):
                 for r0, r1 in row_blocks:
                     # 2. Q block: one GEMM, exponentiated in place.
                     shape = (p1 - p0, r1 - r0, n_rows)
-                    q = torch.empty(shape, dtype=dtype, device=device) if workspace is None else (
-                        workspace[: math.prod(shape)].view(shape)
+                    q = (
+                        torch.empty(shape, dtype=dtype, device=device)
+                        if workspace is None
+                        else (workspace[: math.prod(shape)].view(shape))
                     )
                     torch.bmm(lhs[p0:p1, r0:r1], rhs[p0:p1].transpose(1, 2), out=q)
                     q.exp_()
@@ -242,22 +257,29 @@ class _PairMoments(torch.autograd.Function):
                 d_zeta[b, :, 1] = c_vec[..., None] * (zb @ t_sym) + h_mat @ tm
 
         ctx.meta = (n_batch, n_pairs, n_dense, first, second, plan, want, per_point, want_beta, want_q)
-        ctx.batched = (inputs.shape[0] > 1, inv_sq_ls.shape[0] > 1, beta.shape[0] > 1,
-                       dense is not None and dense.shape[0] > 1)
+        ctx.batched = (
+            inputs.shape[0] > 1,
+            inv_sq_ls.shape[0] > 1,
+            beta.shape[0] > 1,
+            dense is not None and dense.shape[0] > 1,
+        )
         if want:
-            ctx.save_for_backward(inputs, mean, inv_sq_ls, out, d_t, d_mean, rows_sum, cols_sum, d_beta, d_zeta,
-                                  *q_blocks)
+            ctx.save_for_backward(  # None entries are allowed
+                inputs, mean, inv_sq_ls, out, d_t, d_mean, rows_sum, cols_sum, d_beta, d_zeta, *q_blocks
+            )
         return out
 
     @staticmethod
     @once_differentiable
-    def backward(ctx: torch.autograd.function.FunctionCtx, grad: torch.Tensor):  # type: ignore[override]
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:  # type: ignore[override]
         n_batch, n_pairs, n_dense, first, second, plan, want, per_point, want_beta, want_q = ctx.meta
         need = ctx.needs_input_grad
         grads: list[torch.Tensor | None] = [None] * 11
         if not want:
             return tuple(grads)
-        inputs, mean, inv_sq_ls, out, d_t, d_mean, rows_sum, cols_sum, d_beta, d_zeta, *q_blocks = ctx.saved_tensors
+        inputs, mean, inv_sq_ls, out, d_t, d_mean, rows_sum, cols_sum, d_beta, d_zeta, *q_blocks = (
+            ctx.saved_tensors
+        )
         pa = torch.tensor(first, device=grad.device)
         pb = torch.tensor(second, device=grad.device)
         n_out = inv_sq_ls.shape[1]
@@ -293,8 +315,14 @@ class _PairMoments(torch.autograd.Function):
                 grads[2] = gl if ctx.batched[1] else gl.sum(0, keepdim=True)
         if want_q and need[7]:
             k_batched = ctx.batched[3]
-            g_k = torch.zeros(n_batch if k_batched else 1, n_out, rows_sum.shape[-1], rows_sum.shape[-1],
-                              dtype=grad.dtype, device=grad.device)
+            g_k = torch.zeros(
+                n_batch if k_batched else 1,
+                n_out,
+                rows_sum.shape[-1],
+                rows_sum.shape[-1],
+                dtype=grad.dtype,
+                device=grad.device,
+            )
             blocks = iter(q_blocks)
             for b in range(n_batch):
                 bd = b if k_batched else 0
@@ -352,8 +380,12 @@ def pair_second_moments(
     """
     first, second = tuple(int(a) for a in pairs[0]), tuple(int(b) for b in pairs[1])
     n_out = log_k_mean.shape[-2]
-    if dense_weight is not None and (first[:n_out] != tuple(range(n_out)) or second[:n_out] != tuple(range(n_out))):
-        raise ValueError("with dense_weight, the first E pairs must be the diagonal pairs (0, 0), ..., (E-1, E-1)")
+    if dense_weight is not None and (
+        first[:n_out] != tuple(range(n_out)) or second[:n_out] != tuple(range(n_out))
+    ):
+        raise ValueError(
+            "with dense_weight, the first E pairs must be the diagonal pairs (0, 0), ..., (E-1, E-1)"
+        )
     batch = mean.shape[:-1]
     n_batch = math.prod(batch)
 

@@ -51,14 +51,14 @@ def _sin_squash_moments(
 def sin_squash_moments(
     mean: torch.Tensor, cov: torch.Tensor, *, scale: torch.Tensor, trapezoid: bool = True
 ) -> GaussianMoments:
-    """Exact moments of the sine squashing ``σ(x)`` applied to every entry of ``x ~ N(μ, Σ)``.
+    r"""Exact moments of the sine squashing ``σ(x)`` applied to every entry of ``x ~ N(μ, Σ)``.
 
     .. math::
 
-        \\sigma(x) = e \\, \\frac{9 \\sin x + \\sin 3x}{8} \\ \\text{(gSat, trapezoid)}, \\qquad
-        \\sigma(x) = e \\sin x \\ \\text{(gSin)}, \\\\
-        \\mathbb E[\\sigma] = \\tfrac{e}{8}\\big(9 e^{-v/2}\\sin m + e^{-9v/2}\\sin 3m\\big), \\qquad
-        V = \\mathrm{diag}\\big(\\tfrac{e}{8}(9 e^{-v/2}\\cos m + 3 e^{-9v/2}\\cos 3m)\\big).
+        \sigma(x) = e \, \frac{9 \sin x + \sin 3x}{8} \ \text{(gSat, trapezoid)}, \qquad
+        \sigma(x) = e \sin x \ \text{(gSin)}, \\
+        \mathbb E[\sigma] = \tfrac{e}{8}\big(9 e^{-v/2}\sin m + e^{-9v/2}\sin 3m\big), \qquad
+        V = \mathrm{diag}\big(\tfrac{e}{8}(9 e^{-v/2}\cos m + 3 e^{-9v/2}\cos 3m)\big).
 
     ===========  ==============  ===================================
     input        shape           meaning

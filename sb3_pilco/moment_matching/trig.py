@@ -61,12 +61,12 @@ def _trig_moments(mean: torch.Tensor, cov: torch.Tensor, indices: list[int]) -> 
 
 
 def trig_moments(mean: torch.Tensor, cov: torch.Tensor, *, indices: Sequence[int]) -> GaussianMoments:
-    """Exact moments of ``[sin θ_1, cos θ_1, ..., sin θ_A, cos θ_A]`` for the entries ``indices`` of ``x``.
+    r"""Exact moments of ``[sin θ_1, cos θ_1, ..., sin θ_A, cos θ_A]`` for the entries ``indices`` of ``x``.
 
     .. math::
 
-        \\mathbb E \\sin\\theta = e^{-v/2}\\sin m, \\quad \\mathbb E\\cos\\theta = e^{-v/2}\\cos m, \\quad
-        V_{i, (\\sin_i, \\cos_i)} = (\\mathbb E\\cos\\theta_i, -\\mathbb E\\sin\\theta_i).
+        \mathbb E \sin\theta = e^{-v/2}\sin m, \quad \mathbb E\cos\theta = e^{-v/2}\cos m, \quad
+        V_{i, (\sin_i, \cos_i)} = (\mathbb E\cos\theta_i, -\mathbb E\sin\theta_i).
 
     ===========  ==============  =========================
     input        shape           meaning

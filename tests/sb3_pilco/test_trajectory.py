@@ -21,8 +21,11 @@ def _problem(seed=0, *, n_state=2, angles=(), rbf=False, n_pts=8):
     gen = torch.Generator().manual_seed(seed)
     n_pol = len(policy_input_indices(n_state, angles))
     gp = RandomGP.draw(n_pts, n_pol + 1, n_state, gen, target_scale=0.3)
-    inner = (RBFController(n_pol, 1, n_basis=4, generator=gen) if rbf
-             else LinearController(n_pol, 1, init_std=0.5, generator=gen))
+    inner = (
+        RBFController(n_pol, 1, n_basis=4, generator=gen)
+        if rbf
+        else LinearController(n_pol, 1, init_std=0.5, generator=gen)
+    )
     policy = SquashedController(inner, [-1.0], [1.0])
     cost = SaturatingCost(torch.full((n_state,), 0.5, dtype=F64), width=0.7)
     mean0, cov0 = random_gaussian(n_state, gen, scale=0.2)
@@ -51,8 +54,16 @@ def test_checkpoint_gives_identical_values_and_gradients(rbf):
     results = []
     for checkpoint in (False, True):
         policy.zero_grad()
-        traj = rollout(mean0, cov0, policy=policy, dynamics=post, cost=cost, horizon=6, checkpoint=checkpoint,
-                       angle_indices=[0])
+        traj = rollout(
+            mean0,
+            cov0,
+            policy=policy,
+            dynamics=post,
+            cost=cost,
+            horizon=6,
+            checkpoint=checkpoint,
+            angle_indices=[0],
+        )
         traj.total.backward()
         results.append((traj.total.detach(), [p.grad.clone() for p in policy.parameters()]))
     torch.testing.assert_close(results[0][0], results[1][0], rtol=0, atol=0)
@@ -63,16 +74,33 @@ def test_checkpoint_gives_identical_values_and_gradients(rbf):
 class _Total(torch.nn.Module):
     def __init__(self, policy, post, cost, checkpoint, angles):
         super().__init__()
-        self.policy, self.post, self.cost, self.checkpoint, self.angles = policy, post, cost, checkpoint, angles
+        self.policy, self.post, self.cost, self.checkpoint, self.angles = (
+            policy,
+            post,
+            cost,
+            checkpoint,
+            angles,
+        )
 
     def forward(self, mean0, cov0):
-        traj = rollout(mean0, 0.5 * (cov0 + cov0.mT), policy=self.policy, dynamics=self.post, cost=self.cost,
-                       horizon=5, checkpoint=self.checkpoint, angle_indices=self.angles)
+        traj = rollout(
+            mean0,
+            0.5 * (cov0 + cov0.mT),
+            policy=self.policy,
+            dynamics=self.post,
+            cost=self.cost,
+            horizon=5,
+            checkpoint=self.checkpoint,
+            angle_indices=self.angles,
+        )
         return traj.total, traj.means[-1], traj.covs[-1]
 
 
-@pytest.mark.parametrize("rbf,checkpoint,angles", [(False, True, ()), (False, False, (1,)), (True, True, (0,))],
-                         ids=["linear-ckpt", "linear-angle", "rbf-angle-ckpt"])
+@pytest.mark.parametrize(
+    "rbf,checkpoint,angles",
+    [(False, True, ()), (False, False, (1,)), (True, True, (0,))],
+    ids=["linear-ckpt", "linear-angle", "rbf-angle-ckpt"],
+)
 def test_gradcheck_five_step_rollout(rbf, checkpoint, angles):
     post, policy, cost, mean0, cov0 = _problem(2, rbf=rbf, angles=angles, n_pts=6)
     module = _Total(policy, post, cost, checkpoint, list(angles))

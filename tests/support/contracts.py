@@ -100,7 +100,9 @@ class ControllerContract:
         ctrl = self._controller()
         mean, cov = random_gaussian(self.state_dim, gen)
         out = ctrl.moments(mean, cov)
-        out = GaussianMoments(out.mean, out.cov - self.cov_jitter * torch.eye(self.action_dim, dtype=torch.float64), out.cross)
+        out = GaussianMoments(
+            out.mean, out.cov - self.cov_jitter * torch.eye(self.action_dim, dtype=torch.float64), out.cross
+        )
         x = sample_gaussian(mean, cov, N_MC, gen)
         with torch.no_grad():
             y = ctrl(x)
@@ -111,7 +113,9 @@ class ControllerContract:
         mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(3), batch=(4,))
         batched = ctrl.moments(mean, cov)
         parts = [ctrl.moments(mean[i], cov[i]) for i in range(4)]
-        stacked = GaussianMoments(*(torch.stack([getattr(p, n) for p in parts]) for n in ("mean", "cov", "cross")))
+        stacked = GaussianMoments(
+            *(torch.stack([getattr(p, n) for p in parts]) for n in ("mean", "cov", "cross"))
+        )
         assert_moments_equal(batched, stacked)
 
     def test_moments_fn_equals_moments(self) -> None:
@@ -185,7 +189,11 @@ class CostContract:
         cost = self.make_cost()
         mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(0), batch=(7,))
         out = cost.moments(mean, cov)
-        assert out.mean.shape == (7, 1) and out.cov.shape == (7, 1, 1) and out.cross.shape == (7, self.state_dim, 1)
+        assert (
+            out.mean.shape == (7, 1)
+            and out.cov.shape == (7, 1, 1)
+            and out.cross.shape == (7, self.state_dim, 1)
+        )
         assert bool(((out.mean >= 0) & (out.mean <= 1)).all())
         assert bool((out.cov >= 0).all())
         assert cost(mean).shape == (7,)
@@ -216,7 +224,9 @@ class CostContract:
         mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(2), batch=(3,))
         batched = cost.moments(mean, cov)
         parts = [cost.moments(mean[i], cov[i]) for i in range(3)]
-        stacked = GaussianMoments(*(torch.stack([getattr(p, n) for p in parts]) for n in ("mean", "cov", "cross")))
+        stacked = GaussianMoments(
+            *(torch.stack([getattr(p, n) for p in parts]) for n in ("mean", "cov", "cross"))
+        )
         assert_moments_equal(batched, stacked)
 
     def test_gradcheck(self) -> None:

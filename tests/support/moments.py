@@ -45,7 +45,9 @@ def mc_statistics(x: torch.Tensor, y: torch.Tensor) -> MCStatistics:
     )
 
 
-def _check(name: str, analytic: torch.Tensor, estimate: torch.Tensor, se: torch.Tensor, n_sigma: float, atol: float):
+def _check(
+    name: str, analytic: torch.Tensor, estimate: torch.Tensor, se: torch.Tensor, n_sigma: float, atol: float
+):
     err = (analytic - estimate).abs()
     tol = n_sigma * se + atol
     if not bool((err <= tol).all()):
@@ -81,7 +83,14 @@ def assert_moments_close(
     _check("mean", analytic.mean, stats.mean, stats.mean_se, n_sigma, atol)
     _check("cov", analytic.cov, stats.cov, stats.cov_se, n_sigma, atol)
     if check_cross:
-        _check("Cov[x, y] = Σ·cross", input_cov @ analytic.cross, stats.cross_cov, stats.cross_cov_se, n_sigma, atol)
+        _check(
+            "Cov[x, y] = Σ·cross",
+            input_cov @ analytic.cross,
+            stats.cross_cov,
+            stats.cross_cov_se,
+            n_sigma,
+            atol,
+        )
 
 
 def assert_symmetric_psd(cov: torch.Tensor, *, rtol: float = 1e-12) -> None:
@@ -90,10 +99,14 @@ def assert_symmetric_psd(cov: torch.Tensor, *, rtol: float = 1e-12) -> None:
     asym = (cov - cov.transpose(-1, -2)).abs().amax()
     assert asym <= rtol * scale, f"covariance not symmetric: max |S − Sᵀ| = {asym:.3g}"
     evals = torch.linalg.eigvalsh(0.5 * (cov + cov.transpose(-1, -2)))
-    assert evals.min() >= -rtol * scale * cov.shape[-1], f"covariance not PSD: min eigenvalue {evals.min():.3g}"
+    assert evals.min() >= -rtol * scale * cov.shape[-1], (
+        f"covariance not PSD: min eigenvalue {evals.min():.3g}"
+    )
 
 
-def sample_gaussian(mean: torch.Tensor, cov: torch.Tensor, n: int, generator: torch.Generator) -> torch.Tensor:
+def sample_gaussian(
+    mean: torch.Tensor, cov: torch.Tensor, n: int, generator: torch.Generator
+) -> torch.Tensor:
     """``(n, D)`` samples of ``N(mean, cov)`` (cov PSD, possibly singular), via an eigen square root."""
     evals, evecs = torch.linalg.eigh(cov)
     root = evecs * evals.clamp_min(0).sqrt()
@@ -104,14 +117,16 @@ def sample_gaussian(mean: torch.Tensor, cov: torch.Tensor, n: int, generator: to
 def random_gaussian(
     dim: int, generator: torch.Generator, *, batch: tuple[int, ...] = (), scale: float = 0.5
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """A random mean ``(batch, dim)`` and SPD covariance ``(batch, dim, dim)`` with entries of order ``scale``."""
+    """A random mean ``(batch, dim)`` and SPD covariance ``(batch, dim, dim)``, entries of order ``scale``."""
     mean = torch.randn(*batch, dim, dtype=torch.float64, generator=generator)
     a = torch.randn(*batch, dim, dim, dtype=torch.float64, generator=generator) * scale / dim**0.5
     cov = a @ a.transpose(-1, -2) + 0.05 * scale**2 * torch.eye(dim, dtype=torch.float64)
     return mean, 0.5 * (cov + cov.transpose(-1, -2))
 
 
-def assert_moments_equal(a: GaussianMoments, b: GaussianMoments, *, rtol: float = 1e-10, atol: float = 1e-12) -> None:
+def assert_moments_equal(
+    a: GaussianMoments, b: GaussianMoments, *, rtol: float = 1e-10, atol: float = 1e-12
+) -> None:
     """Assert two block outputs agree entrywise (e.g. batched vs stacked)."""
     for name in ("mean", "cov", "cross"):
         x, y = getattr(a, name), getattr(b, name)

@@ -40,8 +40,15 @@ def test_moments_are_gp2_plus_jitter():
     ctrl = RBFController(2, 2, n_basis=4, generator=torch.Generator().manual_seed(1))
     mean = torch.tensor([0.1, -0.2], dtype=F64)
     cov = torch.tensor([[0.3, 0.05], [0.05, 0.2]], dtype=F64)
-    ref = gp_moments(mean, cov, inputs=ctrl.pseudo_inputs, beta=ctrl.beta(), k_inv=None,
-                     lengthscales=ctrl.lengthscales, signal_var=torch.ones(2, dtype=F64))
+    ref = gp_moments(
+        mean,
+        cov,
+        inputs=ctrl.pseudo_inputs,
+        beta=ctrl.beta(),
+        k_inv=None,
+        lengthscales=ctrl.lengthscales,
+        signal_var=torch.ones(2, dtype=F64),
+    )
     out = ctrl.moments(mean, cov)
     torch.testing.assert_close(out.cov - ref.cov, 1e-6 * torch.eye(2, dtype=F64), rtol=0, atol=1e-15)
     torch.testing.assert_close(out.mean, ref.mean, rtol=0, atol=0)
@@ -50,7 +57,9 @@ def test_moments_are_gp2_plus_jitter():
 def test_init_draws_centres_from_the_start_distribution():
     mean = torch.tensor([5.0, -3.0], dtype=F64)
     cov = torch.tensor([[0.04, 0.0], [0.0, 0.0]], dtype=F64)  # singular is fine
-    ctrl = RBFController(2, 1, n_basis=2000, init_mean=mean, init_cov=cov, generator=torch.Generator().manual_seed(2))
+    ctrl = RBFController(
+        2, 1, n_basis=2000, init_mean=mean, init_cov=cov, generator=torch.Generator().manual_seed(2)
+    )
     x = ctrl.pseudo_inputs.detach()
     se = 0.2 / 2000**0.5
     assert abs(x[:, 0].mean().item() - 5.0) < 5 * se

@@ -23,7 +23,9 @@ class TestSquashedLinear(ControllerContract):
 
 class TestSquashedLinearSin(TestSquashedLinear):
     def make_controller(self, generator):
-        return SquashedController(LinearController(3, 2, init_std=0.8, generator=generator), LOW, HIGH, trapezoid=False)
+        return SquashedController(
+            LinearController(3, 2, init_std=0.8, generator=generator), LOW, HIGH, trapezoid=False
+        )
 
 
 class TestSquashedRBF(ControllerContract):
@@ -42,9 +44,10 @@ def test_point_action_is_centre_plus_half_range_times_gsat():
     ctrl = SquashedController(inner, LOW, HIGH)
     x = torch.randn(2, dtype=F64)
     v = inner(x)
-    expected = torch.tensor([-0.5, 0.25], dtype=F64) + torch.tensor([1.5, 0.25], dtype=F64) * (
-        9 * torch.sin(v) + torch.sin(3 * v)
-    ) / 8
+    expected = (
+        torch.tensor([-0.5, 0.25], dtype=F64)
+        + torch.tensor([1.5, 0.25], dtype=F64) * (9 * torch.sin(v) + torch.sin(3 * v)) / 8
+    )
     torch.testing.assert_close(ctrl(x), expected, rtol=0, atol=1e-15)
 
 

@@ -49,14 +49,22 @@ def test_gradcheck_target_and_weight():
 
 
 def test_variance_floor_clips_to_zero():
-    out = saturating_cost_moments(torch.zeros(2, dtype=F64), 1e-14 * torch.eye(2, dtype=F64),
-                                  target=torch.ones(2, dtype=F64), weight=torch.eye(2, dtype=F64))
+    out = saturating_cost_moments(
+        torch.zeros(2, dtype=F64),
+        1e-14 * torch.eye(2, dtype=F64),
+        target=torch.ones(2, dtype=F64),
+        weight=torch.eye(2, dtype=F64),
+    )
     assert out.cov.item() == 0.0
 
 
 def test_validation():
     with pytest.raises(ValueError, match=r"target must have shape \(\.\.\., 2\)"):
-        saturating_cost_moments(torch.zeros(2, dtype=F64), torch.eye(2, dtype=F64),
-                                target=torch.zeros(3, dtype=F64), weight=torch.eye(2, dtype=F64))
+        saturating_cost_moments(
+            torch.zeros(2, dtype=F64),
+            torch.eye(2, dtype=F64),
+            target=torch.zeros(3, dtype=F64),
+            weight=torch.eye(2, dtype=F64),
+        )
     with pytest.raises(ValueError, match="width"):
         SaturatingCost(torch.zeros(2, dtype=F64), width=0.0)

@@ -14,7 +14,13 @@ from sb3_pilco.moment_matching import (
     sin_squash_moments,
     trig_moments,
 )
-from tests.support import assert_moments_close, assert_symmetric_psd, mc_statistics, random_gaussian, sample_gaussian
+from tests.support import (
+    assert_moments_close,
+    assert_symmetric_psd,
+    mc_statistics,
+    random_gaussian,
+    sample_gaussian,
+)
 
 F64 = torch.float64
 

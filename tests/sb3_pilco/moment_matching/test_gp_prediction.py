@@ -49,7 +49,9 @@ def test_matches_monte_carlo_1e6(gen, deterministic):
     gp = RandomGP.draw(30, 4, 4, gen)
     mean, cov = random_gaussian(4, gen, scale=1.0)
     out = gp_moments(mean, cov, **gp.kwargs(deterministic=deterministic))
-    xs, fs = zip(*(_mc_gp(gp, mean, cov, 200_000, gen, deterministic=deterministic) for _ in range(5)), strict=True)
+    xs, fs = zip(
+        *(_mc_gp(gp, mean, cov, 200_000, gen, deterministic=deterministic) for _ in range(5)), strict=True
+    )
     assert_moments_close(out, torch.cat(xs), torch.cat(fs), cov)
 
 
@@ -141,8 +143,9 @@ def test_gradcheck_all_arguments(gen, deterministic):
 
     def fn(m, s, x, b, ls, sf, k=None):
         sym = lambda a: 0.5 * (a + a.mT)  # noqa: E731
-        out = gp_moments(m, sym(s), inputs=x, beta=b, k_inv=None if k is None else sym(k),
-                         lengthscales=ls, signal_var=sf)
+        out = gp_moments(
+            m, sym(s), inputs=x, beta=b, k_inv=None if k is None else sym(k), lengthscales=ls, signal_var=sf
+        )
         return out.mean, out.cov, out.cross
 
     assert torch.autograd.gradcheck(fn, tuple(args))
@@ -181,6 +184,8 @@ def test_validation_errors(gen):
         gp_moments(mean, cov, **{**kw, "beta": gp.beta * float("inf")})
     with pytest.raises(ValueError, match="cov must be symmetric"):
         gp_moments(mean, cov + torch.tensor([[0.0, 1.0], [0.0, 0.0]], dtype=F64), **kw)
+    with pytest.raises(ValueError, match="k_inv must be symmetric"):
+        gp_moments(mean, cov, **{**kw, "k_inv": gp.k_inv + torch.triu(torch.ones(5, 5, dtype=F64), 1)})
     with pytest.raises(TypeError, match="float64"):
         gp_moments(mean.float(), cov, **kw)
     with pytest.raises(ValueError, match="does not broadcast"):

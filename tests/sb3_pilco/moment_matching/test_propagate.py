@@ -47,7 +47,9 @@ def test_linear_policy_step_matches_monte_carlo():
 def _setup(gen, n_state=3, angles=(1,), n_act=1):
     n_pol = len(policy_input_indices(n_state, angles))
     gp = RandomGP.draw(10, n_pol + n_act, n_state, gen, target_scale=0.3)
-    ctrl = SquashedController(LinearController(n_pol, n_act, init_std=0.5, generator=gen), [-2.0] * n_act, [1.0] * n_act)
+    ctrl = SquashedController(
+        LinearController(n_pol, n_act, init_std=0.5, generator=gen), [-2.0] * n_act, [1.0] * n_act
+    )
     return gp, ctrl
 
 
@@ -92,7 +94,9 @@ def test_gradcheck():
 
     def fn(m, s, w, b):
         policy = lambda a, c: chain(  # noqa: E731
-            a, c, lambda x, y: linear_moments(x, y, weight=w, bias=b),
+            a,
+            c,
+            lambda x, y: linear_moments(x, y, weight=w, bias=b),
             lambda x, y: sin_squash_moments(x, y, scale=scale),
         )
         return propagate(m, 0.5 * (s + s.mT), policy=policy, dynamics=gp.posterior(), angle_indices=[0])

@@ -22,7 +22,9 @@ def _reference(inputs, mean, inv_sq, log_k, t_mat, offset, beta, dense, pairs):
     weight = beta[..., pa, :, None] * beta[..., pb, None, :]
     if dense is not None:  # the diagonal pairs use the dense weight W instead of β βᵀ
         n_out = dense.shape[-3]
-        weight = torch.cat([dense.expand(weight.shape[:-3] + dense.shape[-3:]), weight[..., n_out:, :, :]], -3)
+        weight = torch.cat(
+            [dense.expand(weight.shape[:-3] + dense.shape[-3:]), weight[..., n_out:, :, :]], -3
+        )
     return (weight * log_q.exp()).sum((-1, -2))
 
 
@@ -56,7 +58,9 @@ def _fn(pairs, sym):
     return fn if sym else (lambda *a: pair_second_moments(*a[:7], a[7] if len(a) > 7 else None, pairs))
 
 
-@pytest.mark.parametrize("batch,shared", [((), True), ((2,), True), ((2,), False)], ids=["single", "shared", "batched"])
+@pytest.mark.parametrize(
+    "batch,shared", [((), True), ((2,), True), ((2,), False)], ids=["single", "shared", "batched"]
+)
 @pytest.mark.parametrize("dense", [False, True], ids=["gp2", "gp0"])
 @pytest.mark.parametrize("block", [3, 16, 40, 1 << 18], ids=["rows3", "rows16", "pair", "default"])
 def test_value_and_gradcheck(batch, shared, dense, block):

@@ -8,7 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sb3_pilco.moment_matching import GaussianMoments, sin_squash, sin_squash_moments
-from tests.support import assert_moments_close, assert_moments_equal, assert_symmetric_psd, random_gaussian, sample_gaussian
+from tests.support import (
+    assert_moments_close,
+    assert_moments_equal,
+    assert_symmetric_psd,
+    random_gaussian,
+    sample_gaussian,
+)
 
 F64 = torch.float64
 
@@ -47,8 +53,9 @@ def test_trapezoid_is_a_saturation():
 @settings(max_examples=30, deadline=None)
 @given(st.floats(-5, 5), st.floats(0, 5), st.floats(0.1, 3))
 def test_mean_within_bounds_and_variance_bounded(m, v, e):
-    out = sin_squash_moments(torch.tensor([m], dtype=F64), torch.tensor([[v]], dtype=F64),
-                             scale=torch.tensor([e], dtype=F64))
+    out = sin_squash_moments(
+        torch.tensor([m], dtype=F64), torch.tensor([[v]], dtype=F64), scale=torch.tensor([e], dtype=F64)
+    )
     assert abs(out.mean.item()) <= e
     assert 0 <= out.cov.item() <= e**2 + 1e-12
 

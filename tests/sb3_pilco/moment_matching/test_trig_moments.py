@@ -6,7 +6,13 @@ import pytest
 import torch
 
 from sb3_pilco.moment_matching import GaussianMoments, trig_augment, trig_moments
-from tests.support import assert_moments_close, assert_moments_equal, assert_symmetric_psd, random_gaussian, sample_gaussian
+from tests.support import (
+    assert_moments_close,
+    assert_moments_equal,
+    assert_symmetric_psd,
+    random_gaussian,
+    sample_gaussian,
+)
 
 F64 = torch.float64
 
