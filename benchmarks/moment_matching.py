@@ -20,7 +20,9 @@ only O(E² (N + F²)) per step, so checkpointing would cost time without a memor
 over the repeats, after one warm-up of each; big cases use fewer repeats (at least 1) to stay within about a
 minute (``repeats`` records how many). ``peak_mem_mb`` is the peak RSS of the case process (torch import and
 data included). Output: a JSON list, one record per case, with the keys ``N, H, E, F, sparse_M, threads,
-J_s, J_grad_s, peak_mem_mb, torch, machine, repeats``.
+J_s, J_grad_s, peak_mem_mb, torch, machine`` and, to read wall times on a shared machine, ``repeats``,
+``J_cpu_s``/``J_grad_cpu_s`` (medians of the process CPU time, all threads) and ``load_avg_1min`` (at the
+start of the case).
 """
 
 from __future__ import annotations
@@ -126,15 +128,20 @@ def run_case(case: dict) -> dict:
         total.backward()
         return total.item()
 
-    def timed(fn) -> float:
-        start = time.perf_counter()
+    cpu: dict[str, list[float]] = {"J": [], "G": []}
+
+    def timed(fn, key: str | None = None) -> float:
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
+        if key is not None:
+            cpu[key].append(time.process_time() - start_cpu)
         return time.perf_counter() - start
 
+    load = os.getloadavg()[0]
     warm = timed(value) + timed(value_and_grad)
     repeats = max(1, min(case["repeats"], int(CASE_BUDGET_S / max(warm, 1e-9))))
-    j_times = [timed(value) for _ in range(repeats)]
-    g_times = [timed(value_and_grad) for _ in range(repeats)]
+    j_times = [timed(value, "J") for _ in range(repeats)]
+    g_times = [timed(value_and_grad, "G") for _ in range(repeats)]
     return {
         "N": case["N"],
         "H": horizon,
@@ -148,6 +155,9 @@ def run_case(case: dict) -> dict:
         "torch": torch.__version__,
         "machine": machine(),
         "repeats": repeats,
+        "J_cpu_s": statistics.median(cpu["J"]),
+        "J_grad_cpu_s": statistics.median(cpu["G"]),
+        "load_avg_1min": load,
     }
 
 
@@ -174,16 +184,16 @@ def cases(args: argparse.Namespace) -> list[dict]:
 
 def table(records: list[dict]) -> str:
     lines = [
-        "| N | sparse M | H | threads | J [s] | J+∇J [s] | peak MB | Octave J / J+∇J (1 thread) |",
-        "|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| N | M | H | threads | J [s] | J+∇J [s] | CPU J / J+∇J [s] | peak MB | load | Octave J / J+∇J |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in records:
         ref = OCTAVE.get((r["N"], r["H"])) if r["sparse_M"] is None else None
         ref_s = f"{ref[0]:.2f} / {ref[1]:.2f}" if ref else ""
         lines.append(
             f"| {r['N']} | {r['sparse_M'] or ''} | {r['H']} | {r['threads']} "
-            f"| {r['J_s']:.3f} | {r['J_grad_s']:.3f} "
-            f"| {r['peak_mem_mb']:.0f} | {ref_s} |"
+            f"| {r['J_s']:.3f} | {r['J_grad_s']:.3f} | {r['J_cpu_s']:.3f} / {r['J_grad_cpu_s']:.3f} "
+            f"| {r['peak_mem_mb']:.0f} | {r['load_avg_1min']:.1f} | {ref_s} |"
         )
     return "\n".join(lines)
 

@@ -200,9 +200,10 @@ def main(args: Args | None = None) -> dict[str, Any]:
     success = StopTrainingOnFlightLength(FULL_FLIGHT)
     log = TrialLog()
     max_trials = 2 if args.smoke_test else args.max_trials
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=10**9, callback=CallbackList([log, success, StopAfterTrials(max_trials)]))
     wall_s = time.perf_counter() - start
+    cpu_s = time.process_time() - cpu_start
     solved = success.success_length is not None
     last_len, last_ret = log.trials[-1] if log.trials else (0, float("nan"))
     summary: dict[str, Any] = {
@@ -215,6 +216,8 @@ def main(args: Args | None = None) -> dict[str, Any]:
         "experience_s": model.num_timesteps * CONTROL_PERIOD_S,
         "env_steps": model.num_timesteps,
         "wall_s": wall_s,
+        "cpu_s": cpu_s,
+        "experience_before_success_s": (model.num_timesteps - (last_len if solved else 0)) * CONTROL_PERIOD_S,
         "return": last_ret,
         "last_flight_steps": last_len,
         "trial_lengths": [length for length, _ in log.trials],
@@ -231,8 +234,8 @@ def main(args: Args | None = None) -> dict[str, Any]:
     print(
         f"MDP {args.mdp}: {status} after {summary['trials']} trials, "
         f"{summary['experience_s']:.1f} s of real experience ({summary['env_steps']} steps), "
-        f"{wall_s:.0f} s wall time; return of the last trial {last_ret:.1f} ({last_len} steps). "
-        f"Model: {out / 'model.zip'}"
+        f"{wall_s:.0f} s wall time ({cpu_s:.0f} s CPU); return of the last trial {last_ret:.1f} "
+        f"({last_len} steps). Model: {out / 'model.zip'}"
     )
     return summary
 

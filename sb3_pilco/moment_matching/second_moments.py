@@ -108,6 +108,18 @@ def _plan(first: int, stop: int, n_rows: int, budget: int) -> list[tuple[int, in
     return [(p, p + 1, blocks) for p in range(first, stop)]
 
 
+#: Entries of one pair-level factor (G pairs x N x (F + 2)) per outer group: about 0.5 MiB, so the few such
+#: factors of a group stay in L2 next to the Q block (larger groups are memory-bound: ~2 ns per entry per pass).
+OUTER_GROUP_ELEMENTS = 1 << 16
+
+
+def _outer_groups(n_dense: int, n_pairs: int, n_rows: int, n_in: int) -> list[tuple[int, int]]:
+    """Contiguous pair ranges ``(q0, q1)``, never mixing diagonal (``< n_dense``) and off-diagonal pairs."""
+    step = max(1, OUTER_GROUP_ELEMENTS // (n_rows * (n_in + 2)))
+    groups = [(q0, min(n_dense, q0 + step)) for q0 in range(0, n_dense, step)]
+    return groups + [(q0, min(n_pairs, q0 + step)) for q0 in range(n_dense, n_pairs, step)]
+
+
 def _pick(t: torch.Tensor, b: int) -> torch.Tensor:
     """Batch element ``b`` of a canonical tensor whose batch axis has size 1 or B."""
     return t[b if t.shape[0] > 1 else 0]
@@ -152,111 +164,117 @@ class _PairMoments(torch.autograd.Function):
             d_beta = new(n_batch, n_pairs, 2, n_rows, dtype=dtype, device=device) if want_beta else None
             d_zeta = new(n_batch, n_pairs, 2, n_rows, n_in, dtype=dtype, device=device) if per_point else None
         q_blocks: list[torch.Tensor] = []
+        dense_blocks: list[tuple[int, int, int, int, int]] = []  # (b, p0, p1, r0, r1) of each kept Q block
         pa_all = torch.tensor(first, device=device)
         pb_all = torch.tensor(second, device=device)
         budget = _block_budget()
-        plan = _plan(0, n_dense, n_rows, budget) + _plan(n_dense, n_pairs, n_rows, budget)
+        outer = _outer_groups(n_dense, n_pairs, n_rows, n_in)
+        plans = [_plan(q0, q1, n_rows, budget) for q0, q1 in outer]
         # One workspace for the Q blocks: a fresh large allocation per block costs page faults.
-        block_max = max((p1 - p0) * (r1 - r0) * n_rows for p0, p1, rows in plan for r0, r1 in rows)
+        block_max = max((p1 - p0) * (r1 - r0) * n_rows for plan in plans for p0, p1, rows in plan for r0, r1 in rows)
         workspace = None if want_q else torch.empty(block_max, dtype=dtype, device=device)
 
-        off = slice(n_dense, n_pairs)  # off-diagonal pairs a < b
         for b in range(n_batch):
-            # 1. ζ_a = Λ_a⁻¹ (x_i − μ) per output, then the exponent factors of every pair at once:
-            #    [ζ_a T, u, 1] and [ζ_b, 1, w] (gp0.m step 3 in the GEMM form of util/maha.m).
-            nu = _pick(inputs, b) - mean[b]
-            zeta = _pick(inv_sq_ls, b)[:, None, :] * nu  # E x N x F
-            za, zb = zeta[pa_all], zeta[pb_all]  # P x N x F
-            tm = t_mat[b]  # P x F x F
-            za_t = za @ tm
-            u = log_k[b, pa_all] + 0.5 * (za_t * za).sum(-1) + offset[b, :, None]
-            w = log_k[b, pb_all] + 0.5 * ((zb @ tm.transpose(-1, -2)) * zb).sum(-1)
-            ones = torch.ones_like(u)[..., None]
-            lhs = torch.cat([za_t, u[..., None], ones], -1)
-            rhs = torch.cat([zb, ones, w[..., None]], -1)
+            # 1. ζ_a = Λ_a⁻¹ (x_i − μ) per output (E x N x F).
+            zeta = _pick(inv_sq_ls, b)[:, None, :] * (_pick(inputs, b) - mean[b])
             beta_b = _pick(beta, b)
-            ba, bb = beta_b[pa_all], beta_b[pb_all]  # P x N
             dense_w = None if dense is None else _pick(dense, b)
-            if compute:
-                # right GEMM factor: [ζ_b, 1] (a = b, times P) or [β_b ζ_b, β_b] (a < b, times Q)
-                right = torch.cat([zb, ones], -1)
-                right[off] *= bb[off, :, None]
-                prod = torch.empty_like(right)  # rows: [P ζ_b, P 1] (a = b) or [Q(β_b ζ_b), Q β_b] (a < b)
-                col = torch.zeros_like(u)  # β_aᵀ Q (a < b)
-                h_acc = torch.zeros_like(right) if per_point else None  # [Qᵀ(β_a ζ_a), Qᵀ β_a] (a < b)
-                left = torch.cat([za, ones], -1) * ba[..., None] if per_point else None
-            for p0, p1, row_blocks in plan:
-                is_dense = p0 < n_dense
-                for r0, r1 in row_blocks:
-                    # 2. Q block: one GEMM, exponentiated in place.
-                    shape = (p1 - p0, r1 - r0, n_rows)
-                    q = (
-                        torch.empty(shape, dtype=dtype, device=device)
-                        if workspace is None
-                        else (workspace[: math.prod(shape)].view(shape))
-                    )
-                    torch.bmm(lhs[p0:p1, r0:r1], rhs[p0:p1].transpose(1, 2), out=q)
-                    q.exp_()
-                    if want_q and is_dense:
-                        q_blocks.append(q if compute else torch.empty_like(q))
-                    if is_dense:
-                        assert dense_w is not None
-                        # 3a. a = b: P = Q ⊙ W with W = β βᵀ − K̃⁻¹; value Σ P (cross moment minus trace term).
-                        block_w = dense_w[p0:p1, r0:r1]
-                        weighted = q * block_w if want_q else q.mul_(block_w)
-                        if not compute:
-                            out[b, p0:p1] += weighted.sum((-1, -2))
-                            continue
-                        torch.bmm(weighted, right[p0:p1], out=prod[p0:p1, r0:r1])
-                        continue
-                    # 3b. a < b: value β_aᵀ Q β_b, and P = diag(β_a) Q diag(β_b) enters through β.
-                    if not compute:
-                        q_b = torch.bmm(q, bb[p0:p1, :, None])[..., 0]
-                        out[b, p0:p1] += (q_b * ba[p0:p1, r0:r1]).sum(-1)
-                        continue
-                    torch.bmm(q, right[p0:p1], out=prod[p0:p1, r0:r1])
-                    if h_acc is not None:
-                        h_acc[p0:p1].baddbmm_(q.transpose(1, 2), left[p0:p1, r0:r1])  # type: ignore[index]
-                    else:
-                        col[p0:p1] += torch.bmm(ba[p0:p1, None, r0:r1], q)[:, 0]
-            if not compute:
-                continue
-            # 4. Reductions of all pairs into the Jacobians of the module docstring.
-            g_mat = prod[..., :n_in]  # P ζ_b
-            r_vec = prod[..., n_in]  # P 1
-            q_beta_off = prod[off, :, n_in].clone() if want_beta else None  # Q β_b (a < b)
-            g_mat[off] *= ba[off, :, None]
-            r_vec[off] *= ba[off]
-            c_vec = r_vec.clone()  # Pᵀ 1 (= P 1 for a = b)
-            if h_acc is not None:
-                col = h_acc[..., n_in]
-            c_vec[off] = col[off] * bb[off]
-            out[b] = r_vec.sum(-1)
-            rows_sum[b] = r_vec
-            cols_sum[b] = c_vec
-            za_tr, zb_tr = za.transpose(1, 2), zb.transpose(1, 2)
-            za_r = za_tr @ r_vec[..., None]  # ζ_aᵀ r, P x F x 1
-            zb_c = zb_tr @ c_vec[..., None]  # ζ_bᵀ c
-            d_t[b] = za_tr @ (g_mat + (0.5 * r_vec)[..., None] * za) + zb_tr @ ((0.5 * c_vec)[..., None] * zb)
-            t_sym = 0.5 * (tm + tm.transpose(-1, -2))
             ils = _pick(inv_sq_ls, b)
-            d_mean[b] = -(
-                ils[pa_all] * (t_sym @ za_r + tm @ zb_c)[..., 0]
-                + ils[pb_all] * (t_sym @ zb_c + tm.transpose(-1, -2) @ za_r)[..., 0]
-            )
-            if want_beta:
-                assert d_beta is not None and q_beta_off is not None
-                d_beta[b, :n_dense] = 0.0  # β of the diagonal pairs enters through W (autograd outside)
-                d_beta[b, off, 0] = q_beta_off
-                d_beta[b, off, 1] = col[off]
-            if per_point:
-                assert d_zeta is not None and h_acc is not None
-                h_mat = h_acc[..., :n_in] * bb[..., None]
-                h_mat[:n_dense] = g_mat[:n_dense]  # P symmetric and ζ_a = ζ_b
-                d_zeta[b, :, 0] = r_vec[..., None] * (za @ t_sym) + g_mat @ tm.transpose(-1, -2)
-                d_zeta[b, :, 1] = c_vec[..., None] * (zb @ t_sym) + h_mat @ tm
+            for (q0, q1), plan in zip(outer, plans, strict=True):
+                # Outer groups of pairs sized so that their N x (F + 2) factors stay in cache.
+                is_dense = q0 < n_dense
+                pa, pb = pa_all[q0:q1], pb_all[q0:q1]
+                # 2. Exponent factors [ζ_a T, u, 1] and [ζ_b, 1, w] (gp0.m step 3, GEMM form of util/maha.m).
+                za, zb = zeta[pa], zeta[pb]  # G x N x F
+                tm = t_mat[b, q0:q1]  # G x F x F
+                za_t = za @ tm
+                u = log_k[b, pa] + 0.5 * (za_t * za).sum(-1) + offset[b, q0:q1, None]
+                w = log_k[b, pb] + 0.5 * ((zb @ tm.transpose(-1, -2)) * zb).sum(-1)
+                ones = torch.ones_like(u)[..., None]
+                lhs = torch.cat([za_t, u[..., None], ones], -1)
+                rhs = torch.cat([zb, ones, w[..., None]], -1)
+                ba, bb = beta_b[pa], beta_b[pb]  # G x N
+                if compute:
+                    # right GEMM factor: [ζ_b, 1] (a = b, times P) or [β_b ζ_b, β_b] (a < b, times Q)
+                    right = torch.cat([zb, ones], -1) if is_dense else torch.cat([zb * bb[..., None], bb[..., None]], -1)
+                    prod = torch.empty_like(right)  # rows: [P ζ_b, P 1] (a = b) or [Q(β_b ζ_b), Q β_b] (a < b)
+                    col = torch.zeros_like(u)  # β_aᵀ Q (a < b)
+                    per_pair_point = per_point and not is_dense
+                    h_acc = torch.zeros_like(right) if per_pair_point else None  # [Qᵀ(β_a ζ_a), Qᵀ β_a]
+                    left = torch.cat([za, ones], -1) * ba[..., None] if per_pair_point else None
+                for p0, p1, row_blocks in plan:
+                    g0, g1 = p0 - q0, p1 - q0  # indices inside the outer group
+                    for r0, r1 in row_blocks:
+                        # 3. Q block: one GEMM, exponentiated in place.
+                        shape = (g1 - g0, r1 - r0, n_rows)
+                        q = (
+                            torch.empty(shape, dtype=dtype, device=device)
+                            if workspace is None
+                            else workspace[: math.prod(shape)].view(shape)
+                        )
+                        torch.bmm(lhs[g0:g1, r0:r1], rhs[g0:g1].transpose(1, 2), out=q)
+                        q.exp_()
+                        if is_dense:
+                            assert dense_w is not None
+                            if want_q:
+                                q_blocks.append(q if compute else torch.empty_like(q))
+                                dense_blocks.append((b, p0, p1, r0, r1))
+                            # 4a. a = b: P = Q ⊙ W, W = β βᵀ − K̃⁻¹; value Σ P (cross moment minus trace term).
+                            block_w = dense_w[p0:p1, r0:r1]
+                            weighted = q * block_w if want_q else q.mul_(block_w)
+                            if compute:
+                                torch.bmm(weighted, right[g0:g1], out=prod[g0:g1, r0:r1])
+                            else:
+                                out[b, p0:p1] += weighted.sum((-1, -2))
+                            continue
+                        # 4b. a < b: value β_aᵀ Q β_b, and P = diag(β_a) Q diag(β_b) enters through β.
+                        if not compute:
+                            q_b = torch.bmm(q, bb[g0:g1, :, None])[..., 0]
+                            out[b, p0:p1] += (q_b * ba[g0:g1, r0:r1]).sum(-1)
+                            continue
+                        torch.bmm(q, right[g0:g1], out=prod[g0:g1, r0:r1])
+                        if h_acc is not None:
+                            h_acc[g0:g1].baddbmm_(q.transpose(1, 2), left[g0:g1, r0:r1])  # type: ignore[index]
+                        else:
+                            col[g0:g1] += torch.bmm(ba[g0:g1, None, r0:r1], q)[:, 0]
+                if not compute:
+                    continue
+                # 5. Reductions of the group into the Jacobians of the module docstring.
+                g_mat = prod[..., :n_in]  # P ζ_b
+                r_vec = prod[..., n_in]  # P 1
+                if is_dense:
+                    c_vec = r_vec  # Pᵀ 1 = P 1 (P symmetric)
+                else:
+                    if want_beta:
+                        assert d_beta is not None
+                        d_beta[b, q0:q1, 0] = r_vec  # Q β_b
+                        d_beta[b, q0:q1, 1] = col if h_acc is None else h_acc[..., n_in]  # Qᵀ β_a
+                    g_mat = g_mat * ba[..., None]
+                    r_vec = r_vec * ba
+                    c_vec = (col if h_acc is None else h_acc[..., n_in]) * bb
+                out[b, q0:q1] = r_vec.sum(-1)
+                rows_sum[b, q0:q1] = r_vec
+                cols_sum[b, q0:q1] = c_vec
+                za_tr, zb_tr = za.transpose(1, 2), zb.transpose(1, 2)
+                za_r = za_tr @ r_vec[..., None]  # ζ_aᵀ r, G x F x 1
+                zb_c = zb_tr @ c_vec[..., None]  # ζ_bᵀ c
+                d_t[b, q0:q1] = za_tr @ (g_mat + (0.5 * r_vec)[..., None] * za) + zb_tr @ ((0.5 * c_vec)[..., None] * zb)
+                t_sym = 0.5 * (tm + tm.transpose(-1, -2))
+                d_mean[b, q0:q1] = -(
+                    ils[pa] * (t_sym @ za_r + tm @ zb_c)[..., 0]
+                    + ils[pb] * (t_sym @ zb_c + tm.transpose(-1, -2) @ za_r)[..., 0]
+                )
+                if want_beta and is_dense:
+                    assert d_beta is not None
+                    d_beta[b, q0:q1] = 0.0  # β of the diagonal pairs enters through W (autograd outside)
+                if per_point:
+                    assert d_zeta is not None
+                    # P symmetric and ζ_a = ζ_b for a = b, so Pᵀ ζ_a = P ζ_b there.
+                    h_mat = g_mat if h_acc is None else h_acc[..., :n_in] * bb[..., None]
+                    d_zeta[b, q0:q1, 0] = r_vec[..., None] * (za @ t_sym) + g_mat @ tm.transpose(-1, -2)
+                    d_zeta[b, q0:q1, 1] = c_vec[..., None] * (zb @ t_sym) + h_mat @ tm
 
-        ctx.meta = (n_batch, n_pairs, n_dense, first, second, plan, want, per_point, want_beta, want_q)
+        ctx.meta = (n_batch, n_pairs, n_dense, first, second, dense_blocks, want, per_point, want_beta, want_q)
         ctx.batched = (
             inputs.shape[0] > 1,
             inv_sq_ls.shape[0] > 1,
@@ -272,7 +290,7 @@ class _PairMoments(torch.autograd.Function):
     @staticmethod
     @once_differentiable
     def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:  # type: ignore[override]
-        n_batch, n_pairs, n_dense, first, second, plan, want, per_point, want_beta, want_q = ctx.meta
+        n_batch, n_pairs, n_dense, first, second, dense_blocks, want, per_point, want_beta, want_q = ctx.meta
         need = ctx.needs_input_grad
         grads: list[torch.Tensor | None] = [None] * 11
         if not want:
@@ -323,14 +341,8 @@ class _PairMoments(torch.autograd.Function):
                 dtype=grad.dtype,
                 device=grad.device,
             )
-            blocks = iter(q_blocks)
-            for b in range(n_batch):
-                bd = b if k_batched else 0
-                for p0, p1, row_blocks in plan:
-                    if p0 >= n_dense:
-                        continue
-                    for r0, r1 in row_blocks:
-                        g_k[bd, p0:p1, r0:r1] += grad[b, p0:p1, None, None] * next(blocks)
+            for (b, p0, p1, r0, r1), q in zip(dense_blocks, q_blocks, strict=True):
+                g_k[b if k_batched else 0, p0:p1, r0:r1] += grad[b, p0:p1, None, None] * q
             grads[7] = g_k
         return tuple(grads)
 
