@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PIP_FLAGS := -c constraints.txt
-EXTRAS := dev,render,progress,docs
+EXTRAS := dev,render,progress,docs,ray
 
 .PHONY: install test test-all demo lint format bench docs clean
 

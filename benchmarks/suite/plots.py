@@ -90,8 +90,13 @@ def _flight_panel(ax: Any, record: dict[str, Any]) -> None:
         )
     if x.max(initial=0.0) > 2_000:
         ax.set_xscale("symlog", linthresh=10.0)
-    ax.set_ylim(-0.03 * limit_s, 1.08 * limit_s)
-    ax.set_title(f"{record['algo']}  MDP {record['mdp']}  seed {record['seed']}", fontsize=9)
+        ax.set_xlim(left=0.0)
+    # Zoom in on short flights (the 600 s line then lies above the frame and is named in the title).
+    top = max(float((y + err).max(initial=0.0)), max((e["length"] * DT_S for e in episodes), default=0.0))
+    ax.set_ylim(-0.03 * limit_s if top > 0.4 * limit_s else 0.0, min(1.08 * limit_s, max(1.3 * top, 5.0)))
+    ax.set_title(
+        f"{record['algo']}  MDP {record['mdp']}  seed {record['seed']} (limit {limit_s:.0f} s)", fontsize=9
+    )
     ax.set_xlabel("experience time (s)")
     ax.set_ylabel("flight time (s)")
 
@@ -135,7 +140,7 @@ def plot_return_vs_experience(records: Sequence[dict[str, Any]], path: Path) -> 
         seen.add(record["algo"])
         ax.errorbar(
             max(x, DT_S),
-            final["return_mean"],
+            -final["return_mean"],
             yerr=final["return_std"],
             fmt="o",
             color=color,
@@ -144,9 +149,9 @@ def plot_return_vs_experience(records: Sequence[dict[str, Any]], path: Path) -> 
             label=label,
         )
     ax.set_xscale("log")
-    ax.set_yscale("symlog", linthresh=1e3)
+    ax.set_yscale("log")
     ax.set_xlabel("experience time to the first 600 s flight (s); hollow: never, total shown")
-    ax.set_ylabel("final return (10 flights)")
+    ax.set_ylabel("−final return (mean ± std of flights; lower is better)")
     ax.legend(fontsize=8)
     ax.set_title("Return vs experience (cf. report Fig. 22)", fontsize=10)
     return _save(fig, path)
@@ -172,23 +177,23 @@ def plot_learning_curves(records: Sequence[dict[str, Any]], mdp: int, path: Path
         seen.add(record["algo"])
         color = _color(record["algo"])
         steps = [p["env_steps"] for p in pts]
-        ax_r.plot(steps, [p["return_mean"] for p in pts], "-o", ms=3, color=color, label=label, lw=1.2)
+        ax_r.plot(steps, [-p["return_mean"] for p in pts], "-o", ms=3, color=color, label=label, lw=1.2)
         ax_t.plot(steps, [p["flight_time_mean_s"] for p in pts], "-o", ms=3, color=color, lw=1.2)
         if final["env_steps"] > 0:  # the final evaluation (``--eval-episodes`` flights) as a star
-            ax_r.plot(final["env_steps"], final["return_mean"], "*", ms=9, color=color)
+            ax_r.plot(final["env_steps"], -final["return_mean"], "*", ms=9, color=color)
             ax_t.plot(final["env_steps"], final["flight_time_mean_s"], "*", ms=9, color=color)
         limit_s = max(limit_s, record.get("flight_steps", 0) * DT_S)
     if weak is not None:
-        ax_r.axhline(weak["return_mean"], ls="--", color="k", lw=1, label="weak baseline")
+        ax_r.axhline(-weak["return_mean"], ls="--", color="k", lw=1, label="weak baseline")
         ax_t.axhline(weak["flight_time_mean_s"], ls="--", color="k", lw=1)
     for ax in (ax_r, ax_t):
         ax.set_xscale("log")
         ax.set_xlabel("real env steps (log)")
-    ax_r.set_yscale("symlog", linthresh=1e3)
+    ax_r.set_yscale("log")
     if limit_s > 0:
         ax_t.axhline(limit_s, ls=":", color="0.5", lw=0.8)
         ax_t.set_ylim(-0.03 * limit_s, 1.08 * limit_s)
-    ax_r.set_ylabel("evaluation return (mean of flights; star: final)")
+    ax_r.set_ylabel("−eval return (log; star: final; lower is better)")
     ax_t.set_ylabel("evaluation flight time (s)")
     ax_r.legend(fontsize=8)
     fig.suptitle(f"Learning curves on MDP {mdp}", fontsize=10)

@@ -44,6 +44,26 @@ def test_linear_policy_step_matches_monte_carlo():
     assert_moments_close(GaussianMoments(next_mean, next_cov, dummy_cross), x, x_next, cov, check_cross=False)
 
 
+@pytest.mark.expensive
+def test_linear_policy_step_matches_monte_carlo_1e6():
+    # As above with 10⁶ samples, a 3-D state and a 2-D action.
+    gen = torch.Generator().manual_seed(10)
+    n_state, n_act = 3, 2
+    gp = RandomGP.draw(20, n_state + n_act, n_state, gen, target_scale=0.5)
+    ctrl = LinearController(n_state, n_act, init_std=0.7, generator=gen)
+    mean, cov = random_gaussian(n_state, gen, scale=0.7)
+    next_mean, next_cov = propagate(mean, cov, policy=ctrl, dynamics=gp.posterior())
+    xs, ys = [], []
+    for _ in range(5):
+        x = sample_gaussian(mean, cov, 200_000, gen)
+        with torch.no_grad():
+            f_mean, f_var = gp.predict(torch.cat([x, ctrl(x)], -1))
+        xs.append(x)
+        ys.append(x + f_mean + f_var.sqrt() * torch.randn(f_mean.shape, dtype=F64, generator=gen))
+    dummy = GaussianMoments(next_mean, next_cov, torch.zeros(n_state, n_state, dtype=F64))
+    assert_moments_close(dummy, torch.cat(xs), torch.cat(ys), cov, check_cross=False)
+
+
 def _setup(gen, n_state=3, angles=(1,), n_act=1):
     n_pol = len(policy_input_indices(n_state, angles))
     gp = RandomGP.draw(10, n_pol + n_act, n_state, gen, target_scale=0.3)
