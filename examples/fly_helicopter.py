@@ -66,6 +66,11 @@ class Args:
     """switch to the sparse (FITC) GP above this many transitions"""
     n_inducing: int = 300
     """inducing inputs of the sparse GP"""
+    learn_inducing: bool = True
+    """train the sparse GP's inducing inputs (False: keep a random subset of the data; faster fits)"""
+    data_selection: str = "nlpd"
+    """``nlpd``: a flight longer than 100 steps adds its 100 worst-predicted transitions (report §4.4);
+    ``first``: its first 100 (pmediano). ``nlpd`` solved MDP 4 in 8 trials where ``first`` stalled."""
     n_threads: int = 1
     """torch threads while learning (1: PILCO's many small kernels gain nothing from more, and lose a lot
     when the cores are shared)"""
@@ -95,6 +100,8 @@ class Args:
             gp_train_iters=self.gp_train_iters,
             sparse_threshold=self.sparse_threshold,
             n_inducing=self.n_inducing,
+            gp_kwargs=dict(learn_inducing=self.learn_inducing),
+            data_selection=self.data_selection,
             n_threads=self.n_threads,
             seed=self.seed,
             verbose=self.verbose,

@@ -156,6 +156,9 @@ class PILCO(BaseAlgorithm):
     :param sparse_threshold: switch to the sparse (FITC) dynamics GP when the data set has more than this many
         transitions; ``None`` never switches.
     :param n_inducing: inducing inputs of the sparse GP.
+    :param gp_kwargs: extra constructor arguments of the dynamics GP, e.g. ``noise_floor``, and for the
+        sparse one ``learn_inducing`` (default True: the inducing inputs are trained with the hyperparameters,
+        jointly for all outputs; False keeps the random data subset and trains each output alone: faster).
     :param snr_threshold: per-output signal-to-noise ratio above which the GP training adds noise (report
         §4.3.1).
     :param start_var_floor: variance added to the estimated start covariance (pmediano: ``Σ0 = 1e-4·I``).
@@ -208,6 +211,7 @@ class PILCO(BaseAlgorithm):
         policy_restarts: int = 2,
         sparse_threshold: int | None = 400,
         n_inducing: int = 300,
+        gp_kwargs: dict[str, Any] | None = None,
         snr_threshold: float = 500.0,
         start_var_floor: float = 1e-4,
         angle_indices: tuple[int, ...] | list[int] | None = None,
@@ -276,6 +280,7 @@ class PILCO(BaseAlgorithm):
         self.policy_restarts = int(policy_restarts)
         self.sparse_threshold = sparse_threshold
         self.n_inducing = int(n_inducing)
+        self.gp_kwargs = dict(gp_kwargs or {})
         self.snr_threshold = float(snr_threshold)
         self.start_var_floor = float(start_var_floor)
         self.n_threads = n_threads
@@ -454,9 +459,11 @@ class PILCO(BaseAlgorithm):
         x, y = self._gp_data(self.data_obs[:n_rows], self.data_actions[:n_rows], self.data_next_obs[:n_rows])
         if targets is not None:
             y = torch.as_tensor(targets, dtype=DTYPE)
+        kwargs = dict(self.gp_kwargs)
         if sparse:
-            return SparseDynamicsGP(x, y, num_inducing=self.n_inducing)
-        return DynamicsGP(x, y)
+            return SparseDynamicsGP(x, y, num_inducing=self.n_inducing, **kwargs)
+        kwargs.pop("learn_inducing", None)
+        return DynamicsGP(x, y, **kwargs)
 
     def _reward_data(self, n_rows: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Reward-model data: the state x_{t+1} and the reward r_{t+1} received on arriving there."""
