@@ -97,9 +97,11 @@ def rollout(
                                        :func:`~sb3_pilco.moment_matching.propagate`
     ``cost``           block           a cost object with ``moments`` or a block with K = 1
     ``horizon``        int             H ≥ 1
-    ``checkpoint``     bool            ``torch.utils.checkpoint`` per step: memory O(one step) instead
-                                       of O(H steps) for backward, at the price of one more forward pass
-                                       (about 1.3-1.5x the J+∇J time); ignored when no graph is built
+    ``checkpoint``     bool            ``torch.utils.checkpoint`` per step: what backward keeps drops
+                                       from O(H E N F) to one step's, at the price of one more
+                                       (value-only) forward pass, about 1.5x the J+∇J time; ignored when
+                                       no graph is built. The fused kernel already stores little
+                                       (helicopter, N = 1000, H = 40: ~0.8 GB peak RSS without it)
     ``angle_indices``  ``A``           angle entries of the state (trig-augmented inputs)
     =================  ==============  ==============================================================
 
@@ -120,9 +122,8 @@ def rollout(
 
     means, covs, cost_means, cost_vars = [mean0], [cov0], [], []
     mean, cov = mean0, cov0
-    dense_w = (
-        None  # W = β βᵀ − K̃⁻¹ of the dynamics GP: state-independent, formed once (after step 1's checks)
-    )
+    # W = β βᵀ − K̃⁻¹ of the dynamics GP is state-independent: formed once, after step 1's checks.
+    dense_w = None
     for t in range(horizon):
         if t == 1 and isinstance(dynamics, GPPosterior) and dynamics.k_inv is not None:
             dense_w = dense_weight(dynamics.beta, dynamics.k_inv)

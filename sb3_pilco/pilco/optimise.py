@@ -7,9 +7,11 @@ through the unrolled moment-matching rollout (``spec/pilco_math.md`` §3(viii)).
 place and warm-started by the caller (the policy keeps its parameters between trials).
 
 Numerical failures (a NaN/inf objective or gradient, or a Cholesky that fails even with jitter) do not end
-the optimisation: the best parameters seen so far are restored (perturbed by ``perturb_std·N(0, 1)`` if the
-very first evaluation failed, as MC-PILCO re-initialises "in case of NaN cost") and L-BFGS restarts with a
-fresh history for the remaining budget, at most ``max_restarts`` times.
+the optimisation. A failure at a trial point of the line search is reported to L-BFGS as a very high
+objective with a zero gradient, so the strong-Wolfe search backtracks from the step that made the predicted
+state distribution diverge (typically an over-long step that makes the policy gains huge). A failure at the
+very first point restores the start (perturbed by ``perturb_std·N(0, 1)``, as MC-PILCO re-initialises "in case
+of NaN cost") and restarts L-BFGS, at most ``max_restarts`` times. The best parameters seen are returned.
 """
 
 from __future__ import annotations
@@ -39,8 +41,9 @@ class OptimisationResult:
     :param initial_value: objective at the start (NaN if the first evaluation failed).
     :param iterations: L-BFGS iterations over all restarts.
     :param evaluations: successful objective (+ gradient) evaluations.
-    :param restarts: restarts after numerical failures.
+    :param restarts: restarts after a numerical failure at the start point.
     :param grad_norm: gradient norm at the best parameters.
+    :param failed_evaluations: line-search points where J was not finite (backed off from).
     """
 
     best_value: float
@@ -49,6 +52,7 @@ class OptimisationResult:
     evaluations: int
     restarts: int
     grad_norm: float
+    failed_evaluations: int = 0
 
 
 def minimise_lbfgs(
@@ -69,7 +73,7 @@ def minimise_lbfgs(
     :param lr: L-BFGS step size (1 is natural with the strong-Wolfe line search).
     :param max_iter: iteration budget (each iteration is one line search, like ``minimize.m``'s length).
     :param max_evals: evaluation budget (default ``1.25·max_iter``, torch's default ratio).
-    :param max_restarts: restarts after numerical failures.
+    :param max_restarts: restarts after a numerical failure at the start point.
     :param perturb_std: std of the perturbation when no finite point was found yet.
     :param history_size: L-BFGS memory.
     :return: an :class:`OptimisationResult`; ``module`` holds the best parameters found.
@@ -83,21 +87,34 @@ def minimise_lbfgs(
         "best_state": copy.deepcopy(module.state_dict()),
         "initial": np.nan,
         "evals": 0,
+        "failed_evals": 0,
         "grad_norm": np.nan,
     }
+
+    def failed(err: Exception) -> torch.Tensor:
+        """A trial point where J is not finite: a high value and no gradient make the line search back off."""
+        if not np.isfinite(state["best"]):
+            raise _NonFinite(str(err)) from err
+        state["failed_evals"] += 1
+        for p in params:
+            p.grad = torch.zeros_like(p)
+        return torch.tensor(abs(state["best"]) * 10.0 + 1e6, dtype=params[0].dtype)
 
     def closure() -> torch.Tensor:
         for p in params:
             p.grad = None
-        value = objective()
+        try:
+            value = objective()
+        except PILCONumericalError as err:
+            return failed(err)
         if value.ndim != 0:
             value = value.sum()
         if not bool(torch.isfinite(value)):
-            raise _NonFinite(f"J = {float(value.detach())}")
+            return failed(_NonFinite(f"J = {float(value.detach())}"))
         value.backward()
         norm_sq = sum(float((p.grad**2).sum()) for p in params if p.grad is not None)
         if not np.isfinite(norm_sq):
-            raise _NonFinite("non-finite gradient of J")
+            return failed(_NonFinite("non-finite gradient of J"))
         current = float(value.detach())
         if state["evals"] == 0:
             state["initial"] = current
@@ -156,4 +173,5 @@ def minimise_lbfgs(
         evaluations=int(state["evals"]),
         restarts=restarts,
         grad_norm=float(state["grad_norm"]),
+        failed_evaluations=int(state["failed_evals"]),
     )

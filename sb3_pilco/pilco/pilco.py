@@ -891,6 +891,7 @@ class PILCO(BaseAlgorithm):
         self.logger.record("train/policy_opt_evals", float(result.evaluations))
         self.logger.record("train/policy_grad_norm", float(result.grad_norm))
         self.logger.record("train/policy_restarts", float(result.restarts))
+        self.logger.record("train/policy_failed_evals", float(result.failed_evaluations))
         self.logger.record("train/learning_rate", lr)
         self.logger.record("time/policy_opt_s", float(opt_seconds))
 

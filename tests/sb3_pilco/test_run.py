@@ -11,7 +11,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_pilco import PILCO, LinearPolicy, MlpPolicy, RBFPolicy, StopTrainingOnFlightLength
-from sb3_pilco.common.warnings import PILCOInputWarning
+from sb3_pilco.common.warnings import PILCOInputWarning, PILCOWarning
 from sb3_pilco.moment_matching.types import GaussianMoments
 
 EPISODE = 25  # Pendulum episodes are cut to this many steps to keep the tests fast
@@ -273,3 +273,43 @@ def test_predict_float64_action_space_and_bounds():
     assert actions.dtype == np.float64
     assert actions.min() >= -1.0 and actions.max() <= 3.0
     assert actions.min() < 0.0 and actions.max() > 2.0  # large weights reach both ends of [-1, 3]
+
+
+def test_lbfgs_backs_off_from_non_finite_points():
+    from sb3_pilco.common.warnings import PILCONumericalError
+    from sb3_pilco.pilco.optimise import minimise_lbfgs
+
+    module = torch.nn.Linear(1, 1, bias=False).double()
+    with torch.no_grad():
+        module.weight.fill_(0.0)
+
+    def objective() -> torch.Tensor:
+        w = module.weight.sum()
+        if float(w) > 1.5:  # the "diverged rollout" region
+            raise PILCONumericalError("diverged")
+        return (w - 3.0) ** 2
+
+    result = minimise_lbfgs(objective, module, max_iter=20)
+    assert result.failed_evaluations >= 1
+    assert result.best_value < result.initial_value == 9.0
+    assert 0.0 < float(module.weight) <= 1.5
+    assert np.isclose(result.best_value, objective().item())
+
+
+def test_lbfgs_restarts_when_the_start_fails():
+    from sb3_pilco.pilco.optimise import minimise_lbfgs
+
+    module = torch.nn.Linear(1, 1, bias=False).double()
+    with torch.no_grad():
+        module.weight.fill_(0.0)
+
+    def objective() -> torch.Tensor:
+        w = module.weight.sum()
+        if float(w) == 0.0:
+            return w * float("nan")
+        return (w - 1.0) ** 2
+
+    with pytest.warns(PILCOWarning, match="restarting"):
+        result = minimise_lbfgs(objective, module, max_iter=20, max_restarts=2)
+    assert result.restarts == 1
+    assert result.best_value < 1e-6
