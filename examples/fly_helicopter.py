@@ -54,19 +54,20 @@ class Args:
     knowledge)"""
     horizon: int = 5
     """planning horizon of the first policy optimisation (+horizon_increment per optimisation)"""
-    horizon_increment: int = 5
-    """horizon growth per policy optimisation"""
-    max_horizon: int = 50
+    horizon_increment: int = 10
+    """horizon growth per policy optimisation (pmediano: 5; 10 reaches the 4-5 s needed to stay inside the
+    ±15° quaternion limit in fewer trials: MDP 9 solved in 5 trials where +5 stalled)"""
+    max_horizon: int = 60
     """cap of the growing planning horizon"""
     policy_opt_iters: int = 50
     """L-BFGS iterations per policy optimisation"""
     gp_train_iters: int = 100
     """L-BFGS iterations per GP output per model fit"""
-    sparse_threshold: int = 400
+    sparse_threshold: int = 300
     """switch to the sparse (FITC) GP above this many transitions"""
-    n_inducing: int = 300
-    """inducing inputs of the sparse GP"""
-    learn_inducing: bool = True
+    n_inducing: int = 200
+    """inducing inputs of the sparse GP (the per-step planning cost grows as its square)"""
+    learn_inducing: bool = False
     """train the sparse GP's inducing inputs (False: keep a random subset of the data; faster fits)"""
     data_selection: str = "nlpd"
     """``nlpd``: a flight longer than 100 steps adds its 100 worst-predicted transitions (report §4.4);

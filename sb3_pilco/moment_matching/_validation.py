@@ -103,7 +103,7 @@ def check_gaussian(mean: object, cov: object, *, dim: int | None = None) -> int:
 
 
 def check_symmetric(value: torch.Tensor, name: str, *, rtol: float = 1e-8) -> None:
-    """Raise :class:`ValueError` unless ``value (..., K, K)`` is symmetric to ``rtol`` of its largest entry."""
+    """Raise :class:`ValueError` unless ``value (..., K, K)`` is symmetric to ``rtol`` of max |value|."""
     if value.numel():
         scale = value.abs().amax().clamp_min(1e-300)
         if bool(((value - value.transpose(-1, -2)).abs().amax() > rtol * scale).item()):

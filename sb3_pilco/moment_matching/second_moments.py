@@ -108,8 +108,8 @@ def _plan(first: int, stop: int, n_rows: int, budget: int) -> list[tuple[int, in
     return [(p, p + 1, blocks) for p in range(first, stop)]
 
 
-#: Entries of one pair-level factor (G pairs x N x (F + 2)) per outer group: about 0.5 MiB, so the few such
-#: factors of a group stay in L2 next to the Q block (larger groups are memory-bound: ~2 ns per entry per pass).
+#: Entries of one pair-level factor (G pairs x N x (F + 2)) per outer group: about 0.5 MiB, so the few
+#: such factors of a group stay in L2 next to the Q block.
 OUTER_GROUP_ELEMENTS = 1 << 16
 
 
@@ -171,13 +171,19 @@ class _PairMoments(torch.autograd.Function):
         outer = _outer_groups(n_dense, n_pairs, n_rows, n_in)
         plans = [_plan(q0, q1, n_rows, budget) for q0, q1 in outer]
         # One workspace for the Q blocks: a fresh large allocation per block costs page faults.
-        block_max = max((p1 - p0) * (r1 - r0) * n_rows for plan in plans for p0, p1, rows in plan for r0, r1 in rows)
+        block_max = max(
+            (p1 - p0) * (r1 - r0) * n_rows for plan in plans for p0, p1, rows in plan for r0, r1 in rows
+        )
         workspace = None if want_q else torch.empty(block_max, dtype=dtype, device=device)
 
         for b in range(n_batch):
             # 1. ζ_a = Λ_a⁻¹ (x_i − μ) per output (E x N x F).
             zeta = _pick(inv_sq_ls, b)[:, None, :] * (_pick(inputs, b) - mean[b])
             beta_b = _pick(beta, b)
+            # Per-output bases [ζ, 1, 0] and [β ζ, β]: gathering them per pair saves a pass over N x F.
+            ones_e = torch.ones_like(zeta[..., :1])
+            base_r = torch.cat([zeta, ones_e, torch.zeros_like(ones_e)], -1)  # E x N x (F + 2)
+            base_beta = torch.cat([zeta, ones_e], -1) * beta_b[..., None] if compute else None
             dense_w = None if dense is None else _pick(dense, b)
             ils = _pick(inv_sq_ls, b)
             for (q0, q1), plan in zip(outer, plans, strict=True):
@@ -185,19 +191,22 @@ class _PairMoments(torch.autograd.Function):
                 is_dense = q0 < n_dense
                 pa, pb = pa_all[q0:q1], pb_all[q0:q1]
                 # 2. Exponent factors [ζ_a T, u, 1] and [ζ_b, 1, w] (gp0.m step 3, GEMM form of util/maha.m).
-                za, zb = zeta[pa], zeta[pb]  # G x N x F
+                rhs = base_r[pb]  # [ζ_b, 1, w] once w is written
+                za, zb = zeta[pa], rhs[..., :n_in]  # G x N x F
                 tm = t_mat[b, q0:q1]  # G x F x F
                 za_t = za @ tm
                 u = log_k[b, pa] + 0.5 * (za_t * za).sum(-1) + offset[b, q0:q1, None]
-                w = log_k[b, pb] + 0.5 * ((zb @ tm.transpose(-1, -2)) * zb).sum(-1)
+                rhs[..., n_in + 1] = log_k[b, pb] + 0.5 * ((zb @ tm.transpose(-1, -2)) * zb).sum(-1)
                 ones = torch.ones_like(u)[..., None]
                 lhs = torch.cat([za_t, u[..., None], ones], -1)
-                rhs = torch.cat([zb, ones, w[..., None]], -1)
                 ba, bb = beta_b[pa], beta_b[pb]  # G x N
                 if compute:
                     # right GEMM factor: [ζ_b, 1] (a = b, times P) or [β_b ζ_b, β_b] (a < b, times Q)
-                    right = torch.cat([zb, ones], -1) if is_dense else torch.cat([zb * bb[..., None], bb[..., None]], -1)
-                    prod = torch.empty_like(right)  # rows: [P ζ_b, P 1] (a = b) or [Q(β_b ζ_b), Q β_b] (a < b)
+                    assert base_beta is not None
+                    right = rhs[..., : n_in + 1] if is_dense else base_beta[pb]
+                    prod = torch.empty_like(
+                        right
+                    )  # rows: [P ζ_b, P 1] (a = b) or [Q(β_b ζ_b), Q β_b] (a < b)
                     col = torch.zeros_like(u)  # β_aᵀ Q (a < b)
                     per_pair_point = per_point and not is_dense
                     h_acc = torch.zeros_like(right) if per_pair_point else None  # [Qᵀ(β_a ζ_a), Qᵀ β_a]
@@ -258,7 +267,9 @@ class _PairMoments(torch.autograd.Function):
                 za_tr, zb_tr = za.transpose(1, 2), zb.transpose(1, 2)
                 za_r = za_tr @ r_vec[..., None]  # ζ_aᵀ r, G x F x 1
                 zb_c = zb_tr @ c_vec[..., None]  # ζ_bᵀ c
-                d_t[b, q0:q1] = za_tr @ (g_mat + (0.5 * r_vec)[..., None] * za) + zb_tr @ ((0.5 * c_vec)[..., None] * zb)
+                d_t[b, q0:q1] = za_tr @ (g_mat + (0.5 * r_vec)[..., None] * za) + zb_tr @ (
+                    (0.5 * c_vec)[..., None] * zb
+                )
                 t_sym = 0.5 * (tm + tm.transpose(-1, -2))
                 d_mean[b, q0:q1] = -(
                     ils[pa] * (t_sym @ za_r + tm @ zb_c)[..., 0]
@@ -274,7 +285,18 @@ class _PairMoments(torch.autograd.Function):
                     d_zeta[b, q0:q1, 0] = r_vec[..., None] * (za @ t_sym) + g_mat @ tm.transpose(-1, -2)
                     d_zeta[b, q0:q1, 1] = c_vec[..., None] * (zb @ t_sym) + h_mat @ tm
 
-        ctx.meta = (n_batch, n_pairs, n_dense, first, second, dense_blocks, want, per_point, want_beta, want_q)
+        ctx.meta = (
+            n_batch,
+            n_pairs,
+            n_dense,
+            first,
+            second,
+            dense_blocks,
+            want,
+            per_point,
+            want_beta,
+            want_q,
+        )
         ctx.batched = (
             inputs.shape[0] > 1,
             inv_sq_ls.shape[0] > 1,
