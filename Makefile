@@ -6,17 +6,22 @@ STAMP := $(VENV)/.installed
 PIP_FLAGS := -c constraints.txt
 EXTRAS := dev,render,progress,docs,ray
 
-.PHONY: install test test-all demo lint format bench docs clean
+.PHONY: install lock test test-all demo lint format bench docs clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade pip setuptools wheel $(PIP_FLAGS)
 	# torch first, from the pinned CPU build, so nothing resolves a CUDA build
 	$(BIN)/python -m pip install $(PIP_FLAGS) torch
-	$(BIN)/python -m pip install $(PIP_FLAGS) -e ".[$(EXTRAS)]"
+	# the project builds with the venv's pinned setuptools and wheel (an isolated build would take the newest)
+	$(BIN)/python -m pip install $(PIP_FLAGS) --no-build-isolation -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# Regenerate the lock (constraints.txt) from pyproject.toml's ranges in a fresh venv; commit it on its own.
+lock:
+	PYTHON=$(PYTHON) EXTRAS=$(EXTRAS) tools/make_lock.sh
 
 # The default selection: everything but the `expensive` and the wall-clock `timing` tests (CI runs this).
 test: $(STAMP)

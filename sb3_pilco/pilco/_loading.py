@@ -45,9 +45,14 @@ _DAMAGED_MEMBER = (
 _REQUIRED = ("policy_class", "observation_space", "action_space")
 
 
-def _open_zip(path: str | os.PathLike[str] | io.IOBase) -> zipfile.ZipFile:
-    """The zip at ``path`` (SB3's rule: ``path``, else ``path.zip``) or in an open binary file."""
-    if isinstance(path, io.IOBase):
+#: What ``PILCO.load`` takes, as SB3's ``BaseAlgorithm.load`` (``save_util.open_path``): a path, or an open
+#: buffered binary file such as ``open(path, "rb")`` or ``io.BytesIO``.
+ModelFile = str | os.PathLike[str] | io.BufferedIOBase
+
+
+def _open_zip(path: ModelFile) -> zipfile.ZipFile:
+    """The zip at ``path`` (SB3's rule: ``path``, else ``path.zip``) or in an open buffered binary file."""
+    if isinstance(path, io.BufferedIOBase):
         return zipfile.ZipFile(path)
     candidate = Path(path)
     if not candidate.exists() and Path(f"{candidate}.zip").exists():
@@ -58,11 +63,14 @@ def _open_zip(path: str | os.PathLike[str] | io.IOBase) -> zipfile.ZipFile:
 def check_model_file(path: Any, custom_objects: dict[str, Any] | None = None) -> None:
     """Raise a ``ValueError`` naming ``path`` unless its ``data`` part describes a PILCO model.
 
-    :raises TypeError: if ``path`` is neither a path nor an open binary file.
+    :raises TypeError: if ``path`` is neither a path nor an open buffered binary file.
     :raises OSError: if the file cannot be opened (e.g. ``FileNotFoundError``).
     """
-    if not isinstance(path, str | os.PathLike | io.IOBase):
-        raise TypeError(f"PILCO.load needs a path or an open binary file, got {type(path).__name__}")
+    if not isinstance(path, str | os.PathLike | io.BufferedIOBase):
+        raise TypeError(
+            "PILCO.load needs a path or an open buffered binary file (open(path, 'rb'), io.BytesIO), got "
+            f"{type(path).__name__}"
+        )
     what = f"{os.fspath(path)!r}" if isinstance(path, str | os.PathLike) else "the file"
     try:
         with _open_zip(path) as archive:
@@ -78,7 +86,7 @@ def check_model_file(path: Any, custom_objects: dict[str, Any] | None = None) ->
             f"{type(e).__name__}: {e}"
         ) from e
     finally:
-        if isinstance(path, io.IOBase) and path.seekable():
+        if isinstance(path, io.BufferedIOBase) and path.seekable():
             path.seek(0)
     missing = [key for key in _REQUIRED if key not in data]
     if missing:

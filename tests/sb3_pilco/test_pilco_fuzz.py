@@ -247,6 +247,21 @@ def test_load_cut_at_member_boundaries(model, saved) -> None:
             pytest.fail(f"cut at byte {cut} of {len(saved)} ({where}) loaded")
 
 
+def test_load_takes_what_sb3_takes(model, saved, tmp_path) -> None:
+    """A path and an open buffered binary file load; an unbuffered or a text file is a ``TypeError``."""
+    path = tmp_path / "model.zip"
+    path.write_bytes(saved)
+    obs = np.linspace(-1.0, 1.0, 4 * OBS_DIM).reshape(4, OBS_DIM)
+    expected = model.predict(obs)[0]
+    with open(path, "rb") as file:
+        np.testing.assert_array_equal(PILCO.load(file).predict(obs)[0], expected)
+    np.testing.assert_array_equal(PILCO.load(path).predict(obs)[0], expected)
+    np.testing.assert_array_equal(PILCO.load(str(path)[: -len(".zip")]).predict(obs)[0], expected)
+    for mode, buffering in (("rb", 0), ("r", -1)):
+        with open(path, mode, buffering=buffering) as file, pytest.raises(TypeError, match="buffered binary"):
+            PILCO.load(file)
+
+
 @SETTINGS
 @given(data=st.data())
 def test_load_truncated_file_raises(saved, data) -> None:
