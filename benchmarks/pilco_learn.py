@@ -31,9 +31,16 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.suite.records import git_revision, machine_info, package_versions  # noqa: E402
+from benchmarks.suite.records import (  # noqa: E402
+    cpu_times,
+    git_revision,
+    machine_info,
+    package_versions,
+    steal_fraction,
+)
 from heli_gym.tasks.mdps import sample_wind_params  # noqa: E402  (importing heli_gym registers the env)
 from sb3_pilco import PILCO  # noqa: E402
+from sb3_pilco.pilco.callbacks import CheckpointEveryTrial  # noqa: E402
 
 SCHEMA = "pilco_learn/run/v1"
 FULL_FLIGHT = 6000
@@ -112,13 +119,18 @@ def run_one(task: Task, seed: int, overrides: dict[str, Any], args: argparse.Nam
     env = task.make_env()
     model = PILCO("MlpPolicy", env, seed=seed, verbose=args.verbose, **overrides)
     stopper = FlightStopper(args.max_flights, args.extra_trials)
-    load_before = os.getloadavg()
-    model.learn(10**9, callback=stopper)
+    callbacks: list[BaseCallback] = [stopper]
+    if args.checkpoint_dir is not None:
+        folder = args.checkpoint_dir / args.label / task.name / f"seed{seed}"
+        callbacks.append(CheckpointEveryTrial(folder, keep_last=None))
+    load_before, cpu_before = os.getloadavg(), cpu_times()
+    model.learn(10**9, callback=callbacks)
     return {
         "status": "complete",
         "wall_s": time.perf_counter() - stopper.start,
         "load_avg_before": load_before,
         "load_avg_after": os.getloadavg(),
+        "cpu_steal": steal_fraction(cpu_before, cpu_times()),
         "summary": summarise(model.flight_log, stopper.flight_end_s, stopper.first_full),
         "flight_end_s": stopper.flight_end_s,
         "flight_log": model.flight_log,
@@ -143,6 +155,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-flights", type=int, default=15, help="give up after this many trials")
     parser.add_argument("--extra-trials", type=int, default=5, help="trials after the first full flight")
     parser.add_argument("--verbose", type=int, default=0)
+    parser.add_argument(
+        "--checkpoint-dir",
+        type=Path,
+        default=None,
+        help="save the model after every trial to DIR/LABEL/TASK/seedS/ (CheckpointEveryTrial)",
+    )
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--allow-dirty", action="store_true", help="run from a work tree with changes")
     args = parser.parse_args(argv)

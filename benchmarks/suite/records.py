@@ -40,6 +40,28 @@ def machine_info() -> dict[str, Any]:
     }
 
 
+def cpu_times() -> dict[str, int] | None:
+    """The machine's aggregate CPU time counters from ``/proc/stat`` (jiffies), None where there is none.
+
+    Keys: ``user nice system idle iowait irq softirq steal``. On a shared VM ``steal`` is the time the host
+    gave this machine's virtual CPUs to others; it slows every wall time, so records carry it.
+    """
+    try:
+        first = Path("/proc/stat").read_text().splitlines()[0].split()
+    except (OSError, IndexError):
+        return None
+    names = ("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal")
+    return {name: int(value) for name, value in zip(names, first[1:], strict=False)}
+
+
+def steal_fraction(before: dict[str, int] | None, after: dict[str, int] | None) -> float | None:
+    """Share of the CPU time between two :func:`cpu_times` readings that was stolen (0..1); None: unknown."""
+    if before is None or after is None:
+        return None
+    total = sum(after.values()) - sum(before.values())
+    return (after.get("steal", 0) - before.get("steal", 0)) / total if total > 0 else None
+
+
 def package_versions() -> dict[str, str | None]:
     """Versions of the packages the results depend on (``None`` when one does not import)."""
     versions: dict[str, str | None] = {}

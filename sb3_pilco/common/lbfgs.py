@@ -112,6 +112,8 @@ class GuardedLBFGS:
         self.evaluations = 0
         #: failures answered by backing off (``back_off=True``); the failure that stops a run is not counted
         self.failed_evaluations = 0
+        #: the objective at every finite evaluation, in order (the best so far is its running minimum)
+        self.values: list[float] = []
 
     def run(self, *, max_iter: int, max_eval: int) -> LBFGSRun:
         """One L-BFGS run from the current parameters, with a fresh L-BFGS memory.
@@ -173,6 +175,7 @@ class GuardedLBFGS:
         if self.evaluations == 0:
             self.initial_value = current
         self.evaluations += 1
+        self.values.append(current)
         if current < self.best_value:
             self.best_value = current
             self.best_params = [p.detach().clone() for p in self.params]

@@ -223,6 +223,18 @@ class RewardModel(DynamicsGP):
         :return: ``GaussianMoments`` with mean ``(..., 1)`` (expected cost), cov ``(..., 1, 1)``,
             cross ``(..., D, 1)``.
         """
+        return self.cost_block()(mean, cov)
+
+    def cost_block(self) -> Callable[[torch.Tensor, torch.Tensor], Any]:
+        """:meth:`cost_moments` with the posterior read once, now (one policy optimisation's cost block).
+
+        The block keeps the posterior of the current hyperparameters and data; form a new one after a refit.
+        """
         from sb3_pilco.moment_matching import gp_posterior_moments
 
-        return gp_posterior_moments(mean, cov, self.posterior())
+        posterior = self.posterior()
+
+        def block(mean: torch.Tensor, cov: torch.Tensor) -> Any:
+            return gp_posterior_moments(mean, cov, posterior)
+
+        return block

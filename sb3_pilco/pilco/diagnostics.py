@@ -44,6 +44,7 @@ FLIGHT_LOG_KEYS = (
     "timesteps",  # real env steps so far (random data included)
     "model_fit_s",  # wall time of the model fit(s) before this policy (0 on re-flights)
     "policy_opt_s",  # wall time of its optimisation (0 on re-flights)
+    "policy_opt_evals",  # evaluations of J + ∇J in its optimisation (0 on re-flights)
     "flight_s",  # wall time of the flight itself
 )
 
@@ -117,6 +118,7 @@ def flight_record(
         "timesteps": float(algo.num_timesteps),
         "model_fit_s": algo._phase_seconds["model_fit_s"] if first else 0.0,
         "policy_opt_s": algo._phase_seconds["policy_opt_s"] if first else 0.0,
+        "policy_opt_evals": algo._phase_seconds.get("policy_opt_evals", 0.0) if first else 0.0,
         "flight_s": float(flight.wall_s),
     }
     assert tuple(record) == FLIGHT_LOG_KEYS

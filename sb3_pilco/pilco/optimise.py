@@ -17,6 +17,7 @@ The guarded loop is :class:`~sb3_pilco.common.lbfgs.GuardedLBFGS`, shared with t
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -41,6 +42,8 @@ class OptimisationResult:
     :param restarts: restarts after a numerical failure at the start point.
     :param grad_norm: gradient norm at the best parameters.
     :param failed_evaluations: line-search points where J was not finite (backed off from).
+    :param values: the objective at every finite evaluation, in order (``evaluations`` of them).
+    :param seconds: wall-clock seconds of the whole optimisation.
     """
 
     best_value: float
@@ -50,6 +53,8 @@ class OptimisationResult:
     restarts: int
     grad_norm: float
     failed_evaluations: int = 0
+    values: tuple[float, ...] = ()
+    seconds: float = 0.0
 
 
 def minimise_lbfgs(
@@ -79,6 +84,7 @@ def minimise_lbfgs(
     :return: an :class:`OptimisationResult`; ``module`` holds the best parameters found.
     :raises ValueError: if ``module`` has no trainable parameters.
     """
+    start = time.perf_counter()
     params = [p for p in module.parameters() if p.requires_grad]
     if not params:
         raise ValueError("the policy has no trainable parameters")
@@ -124,4 +130,6 @@ def minimise_lbfgs(
         restarts=restarts,
         grad_norm=lbfgs.grad_norm,
         failed_evaluations=lbfgs.failed_evaluations,
+        values=tuple(lbfgs.values),
+        seconds=time.perf_counter() - start,
     )

@@ -359,7 +359,9 @@ class PILCO(BaseAlgorithm):
         self._phase_seconds["model_fit_s"] = self._fit_models()
         horizon = self.current_horizon()
         self.n_policy_optimisations += 1
-        self._phase_seconds["policy_opt_s"] = planning.optimise_policy(self, horizon)
+        optimisation = planning.optimise_policy(self, horizon)
+        self._phase_seconds["policy_opt_s"] = optimisation.seconds
+        self._phase_seconds["policy_opt_evals"] = float(optimisation.evaluations)
         self._n_updates += 1  # before the flight: a checkpoint at on_rollout_end has the whole iteration
         flight, nlpd, n_flights, added = experience.run_trials(self, callback)
         real_cost = planning.real_cost(self, flight.data) if flight.length else np.zeros(0)

@@ -3,21 +3,25 @@
 ``J(θ) = Σ_{t=1..H} E[c(x_t)]`` (report eq. 20, MATLAB's index convention) is predicted by moment matching
 from the start distribution (:func:`~sb3_pilco.trajectory.rollout`) and minimised with L-BFGS and autograd,
 warm-started from the last policy (``base/learnPolicy.m``, ``base/value.m``).
+
+What J depends on besides θ (the start distribution, the fitted dynamics GP's posterior, the cost block with
+the reward GP's posterior) is formed once per optimisation, as a :class:`PlanningProblem`: an evaluation of J
+then runs the rollout alone (``pilco_math.md`` §4: cache what depends only on the fitted model).
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
 from sb3_pilco.common.numerics import DTYPE
-from sb3_pilco.moment_matching.types import GaussianMoments
+from sb3_pilco.moment_matching.types import GaussianMoments, GPPosterior
 from sb3_pilco.pilco.logging import record_policy_optimisation
-from sb3_pilco.pilco.optimise import minimise_lbfgs
+from sb3_pilco.pilco.optimise import OptimisationResult, minimise_lbfgs
 from sb3_pilco.pilco.start_state import StartDistribution, estimate_start_distribution
 
 if TYPE_CHECKING:
@@ -27,9 +31,11 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CostBlock",
+    "PlanningProblem",
     "cost_block",
     "cost_over_horizon",
     "optimise_policy",
+    "planning_problem",
     "predict_trajectory",
     "real_cost",
     "saturating_cost",
@@ -51,10 +57,14 @@ def saturating_cost(dim: int, cost_kwargs: dict[str, Any]) -> CostBlock:
 
 
 def cost_block(algo: PILCO) -> CostBlock:
-    """The cost block used in planning: the reward GP's, the saturating cost, or the user's block."""
+    """The cost block used in planning: the reward GP's, the saturating cost, or the user's block.
+
+    The reward GP's block reads its posterior as it is now (:meth:`~sb3_pilco.models.RewardModel.cost_block`):
+    form it again after a refit.
+    """
     if algo.uses_reward_model:
         assert algo.reward_model is not None, "the reward model is fitted before planning"
-        return algo.reward_model.cost_moments
+        return algo.reward_model.cost_block()
     if isinstance(algo.cost, str):
         return saturating_cost(algo.observation_space.shape[0], algo.cost_kwargs)  # type: ignore[index]
     return algo.cost
@@ -89,31 +99,71 @@ def start_distribution(algo: PILCO, *, warn: bool = False) -> StartDistribution:
     )
 
 
-def predict_trajectory(algo: PILCO, horizon: int, *, checkpoint: bool = False) -> Trajectory:
-    """Moment-matched prediction of the policy over ``horizon`` steps from the start distribution."""
-    from sb3_pilco.trajectory import rollout
+@dataclass(frozen=True)
+class PlanningProblem:
+    """What ``J(θ)`` depends on besides the policy parameters, formed once per policy optimisation.
 
+    :param mean0: ``(D,)`` start mean μ_0.
+    :param cov0: ``(D, D)`` start covariance Σ_0.
+    :param dynamics: the fitted dynamics GP's posterior (detached: planning treats the GP as fixed).
+    :param cost: the cost block (the reward GP's with its posterior, the saturating cost, or the user's).
+    :param horizon: H, the predicted steps.
+    :param angle_indices: angle entries of the state (trig-augmented GP inputs).
+    """
+
+    mean0: torch.Tensor
+    cov0: torch.Tensor
+    dynamics: GPPosterior
+    cost: CostBlock
+    horizon: int
+    angle_indices: Sequence[int] = ()
+
+    def trajectory(self, policy: object, *, checkpoint: bool = False) -> Trajectory:
+        """Moment-matched prediction of ``policy`` over the horizon (:func:`sb3_pilco.trajectory.rollout`)."""
+        from sb3_pilco.trajectory import rollout
+
+        return rollout(
+            self.mean0,
+            self.cov0,
+            policy=policy,
+            dynamics=self.dynamics,
+            cost=self.cost,
+            horizon=self.horizon,
+            checkpoint=checkpoint,
+            angle_indices=self.angle_indices,
+        )
+
+
+def planning_problem(algo: PILCO, horizon: int, start: StartDistribution | None = None) -> PlanningProblem:
+    """The :class:`PlanningProblem` of the fitted models and the observed starts, over ``horizon`` steps.
+
+    :param start: the start distribution (default: :func:`start_distribution` of ``algo``).
+    :raises RuntimeError: before the dynamics GP is fitted.
+    """
     if algo.dynamics is None:
         raise RuntimeError("the dynamics GP has not been fitted yet; call learn() first")
-    start = start_distribution(algo)
-    return rollout(
-        torch.as_tensor(start.mean, dtype=DTYPE),
-        torch.as_tensor(start.cov, dtype=DTYPE),
-        policy=algo.policy,
+    start = start_distribution(algo) if start is None else start
+    return PlanningProblem(
+        mean0=torch.as_tensor(start.mean, dtype=DTYPE),
+        cov0=torch.as_tensor(start.cov, dtype=DTYPE),
         dynamics=algo.dynamics.posterior(),
         cost=cost_block(algo),
         horizon=int(horizon),
-        checkpoint=checkpoint,
-        angle_indices=algo.angle_indices,
+        angle_indices=tuple(algo.angle_indices),
     )
 
 
-def optimise_policy(algo: PILCO, horizon: int) -> float:
+def predict_trajectory(algo: PILCO, horizon: int, *, checkpoint: bool = False) -> Trajectory:
+    """Moment-matched prediction of the policy over ``horizon`` steps from the start distribution."""
+    return planning_problem(algo, horizon).trajectory(algo.policy, checkpoint=checkpoint)
+
+
+def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
     """Minimise ``J(θ)`` over ``horizon`` steps with L-BFGS (strong Wolfe), warm-started; log it.
 
     The caller counts the optimisation (``n_policy_optimisations``) and chooses the horizon.
 
-    :return: the wall-clock seconds it took.
+    :return: what the optimiser did (J at every evaluation, the seconds it took, ...).
     """
     # warn (once) about a widely varying start as soon as two starts have been seen
     warn = not algo._start_checked and algo.start_states.shape[0] >= 2
@@ -125,10 +175,10 @@ def optimise_policy(algo: PILCO, horizon: int) -> float:
             algo.policy.reset_controller(start_dist.mean, start_dist.cov)
         algo._policy_initialised = True
     lr = float(algo.lr_schedule(algo._current_progress_remaining))
-    start = time.perf_counter()
+    problem = planning_problem(algo, horizon, start_dist)
     algo.policy.set_training_mode(True)
     result = minimise_lbfgs(
-        lambda: predict_trajectory(algo, horizon, checkpoint=algo.checkpoint).total,
+        lambda: problem.trajectory(algo.policy, checkpoint=algo.checkpoint).total,
         algo.policy,
         lr=lr,
         max_iter=algo.policy_opt_iters,
@@ -136,15 +186,20 @@ def optimise_policy(algo: PILCO, horizon: int) -> float:
         max_restarts=algo.policy_restarts,
     )
     algo.policy.set_training_mode(False)
-    seconds = time.perf_counter() - start
     with torch.no_grad():
-        traj = predict_trajectory(algo, horizon)
+        traj = problem.trajectory(algo.policy)
     cost_mean = traj.cost_mean.detach().cpu().numpy().astype(np.float64).reshape(horizon, -1)[:, 0]
     cost_var = np.maximum(
         traj.cost_var.detach().cpu().numpy().astype(np.float64).reshape(horizon, -1)[:, 0], 0
     )
     algo.last_prediction = {"cost_mean": cost_mean, "cost_var": cost_var}
     record_policy_optimisation(
-        algo.logger, result, horizon=horizon, cost_mean=cost_mean, cost_var=cost_var, lr=lr, seconds=seconds
+        algo.logger,
+        result,
+        horizon=horizon,
+        cost_mean=cost_mean,
+        cost_var=cost_var,
+        lr=lr,
+        seconds=result.seconds,
     )
-    return seconds
+    return result

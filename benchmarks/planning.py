@@ -1,0 +1,285 @@
+"""Planning benchmark: the loop's own objective J(θ), exactly as ``learn()`` builds it, on real data sets.
+
+Usage::
+
+    python benchmarks/planning.py --checkpoints DIR --trials 3 5 8 --horizons 25 45 60 [--threads 1 2]
+                                  [--optimise 8:60 ...] [--cold] [--repeats R] --out FILE
+
+``DIR`` holds the per-trial checkpoints of one learning run (``benchmarks/pilco_learn.py --checkpoint-dir``,
+:class:`~sb3_pilco.pilco.callbacks.CheckpointEveryTrial`). The problem of trial ``k`` is the one that run
+optimised before flight ``k``: the data set, the observed starts and the policy of checkpoint ``k − 1``, and
+the dynamics and reward GPs of checkpoint ``k`` (fitted before flight ``k``, on the first ``n_train``
+transitions). From it :func:`sb3_pilco.pilco.planning.planning_problem` forms the start distribution, the
+fitted dynamics GP (exact or sparse, as the loop switched), the reward GP's cost block, and the rollout runs
+the controller and the squash, as in ``learn()``.
+
+Per case (trial ``k``, horizon ``H``, threads ``T``), in a subprocess of its own with ``T`` torch threads:
+
+* ``setup_s``: forming the problem (the posteriors, the start distribution), once per optimisation;
+* ``J_s``: one rollout under ``torch.no_grad()``; ``J_grad_s``: one rollout with autograd and ``backward()``;
+  medians over ``--repeats``;
+* ``kernel_J_grad_s``: ``benchmarks/moment_matching.py``'s case of the same size (N or M, H, T), in the same
+  process, so that ``loop_over_kernel = J_grad_s / kernel_J_grad_s`` compares like with like;
+* ``profile_s``: the forward pass split into the controller, the dynamics moment matching and the reward cost
+  (each block timed around its calls), and ``backward``;
+* with ``--optimise k:H``: one whole optimisation by :func:`sb3_pilco.pilco.planning.optimise_policy`, warm
+  from the run's policy (and from a fresh policy with ``--cold``), with J at every evaluation
+  (``values``; the best so far is their running minimum), its wall time and the optimiser's bookkeeping
+  (wall time less the evaluations).
+
+Every record carries the commit (the tree must be clean unless ``--allow-dirty``), the machine, the load
+average and the CPU steal over the case (``/proc/stat``): compare speeds as ratios within one run. Run it
+alone (``DEVELOPERS.md``: CPU discipline); for 2 threads on a shared machine set ``OMP_WAIT_POLICY=PASSIVE``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.suite.records import (  # noqa: E402
+    cpu_times,
+    git_revision,
+    machine_info,
+    package_versions,
+    steal_fraction,
+)
+
+SCHEMA = "planning/case/v1"
+
+
+# ------------------------------------------------------------------------------------------ the problem
+def load_problem_state(checkpoints: Path, trial: int) -> Any:
+    """The PILCO model as it was when the run optimised the policy of trial ``trial`` (≥ 2)."""
+    from stable_baselines3.common.logger import configure
+
+    from sb3_pilco import PILCO
+
+    if trial < 2:
+        raise ValueError("trial must be >= 2: the problem of trial k needs the checkpoint of trial k - 1")
+    before = PILCO.load(checkpoints / f"pilco_{trial - 1}_trials.zip")
+    fitted = PILCO.load(checkpoints / f"pilco_{trial}_trials.zip")
+    before.dynamics, before.reward_model = fitted.dynamics, fitted.reward_model
+    before.set_logger(configure(None, [""]))
+    return before
+
+
+def problem_size(algo: Any) -> dict[str, Any]:
+    """``N`` (GP training transitions) and ``M`` (inducing inputs of a sparse GP, else None)."""
+    dynamics = algo.dynamics
+    return {"N": int(dynamics.num_data), "sparse_M": getattr(dynamics, "num_inducing", None)}
+
+
+class TimedBlock:
+    """A block (callable or controller) whose forward calls add their wall time to ``seconds``."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.seconds = inner, 0.0
+
+    def _timed(self, block: Any) -> Any:
+        def call(mean: Any, cov: Any) -> Any:
+            start = time.perf_counter()
+            try:
+                return block(mean, cov)
+            finally:
+                self.seconds += time.perf_counter() - start
+
+        return call
+
+    def moments_fn(self) -> Any:
+        from sb3_pilco.moment_matching import as_block
+
+        return self._timed(as_block(self.inner))
+
+
+def profile(problem: Any, policy: Any) -> dict[str, float]:
+    """One J + ∇J, its forward split into controller / dynamics / cost, and backward."""
+    timed_policy, timed_cost = TimedBlock(policy), TimedBlock(problem.cost)
+    timed = dataclasses.replace(problem, cost=timed_cost.moments_fn())
+    policy.zero_grad()
+    start = time.perf_counter()
+    total = timed.trajectory(timed_policy).total
+    forward = time.perf_counter() - start
+    start = time.perf_counter()
+    total.backward()
+    backward = time.perf_counter() - start
+    return {
+        "controller": timed_policy.seconds,
+        "reward_cost": timed_cost.seconds,
+        "dynamics_moment_matching": forward - timed_policy.seconds - timed_cost.seconds,
+        "backward": backward,
+    }
+
+
+def median_time(fn: Any, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def run_case(case: dict[str, Any]) -> dict[str, Any]:
+    """Time one case in this process (the subprocess)."""
+    import torch
+
+    from benchmarks import moment_matching
+    from sb3_pilco.pilco import planning
+
+    torch.set_num_threads(case["threads"])
+    algo = load_problem_state(Path(case["checkpoints"]), case["trial"])
+    horizon = case["H"]
+    load_before, cpu_before = os.getloadavg()[0], cpu_times()
+    start = time.perf_counter()
+    problem = planning.planning_problem(algo, horizon)
+    setup_s = time.perf_counter() - start
+    policy = algo.policy
+
+    def value() -> None:
+        with torch.no_grad():
+            problem.trajectory(policy)
+
+    def value_and_grad() -> None:
+        policy.zero_grad()
+        problem.trajectory(policy).total.backward()
+
+    value_and_grad()  # warm-up
+    out: dict[str, Any] = {
+        **{k: case[k] for k in ("trial", "H", "threads")},
+        **problem_size(algo),
+        "setup_s": setup_s,
+        "J_s": median_time(value, case["repeats"]),
+        "J_grad_s": median_time(value_and_grad, case["repeats"]),
+        "profile_s": profile(problem, policy),
+    }
+    size = out["sparse_M"] or out["N"]
+    kernel = moment_matching.run_case(
+        {"N": size, "H": horizon, "sparse_M": None, "threads": case["threads"], "repeats": case["repeats"]}
+    )
+    out["kernel_J_s"], out["kernel_J_grad_s"] = kernel["J_s"], kernel["J_grad_s"]
+    out["loop_over_kernel"] = out["J_grad_s"] / kernel["J_grad_s"]
+    if case.get("optimise"):
+        out["optimisations"] = {"warm": optimise(algo, horizon)}
+        if case.get("cold"):
+            # a fresh controller as the first optimisation of a run gets it (seeded: the same in every run)
+            torch.manual_seed(0)
+            start_dist = planning.start_distribution(algo)
+            saved = copy.deepcopy(algo.policy.state_dict())
+            algo.policy.reset_controller(start_dist.mean, start_dist.cov)
+            out["optimisations"]["cold"] = optimise(algo, horizon)
+            algo.policy.load_state_dict(saved)
+    out["load_avg_1m_before"], out["load_avg_1m_after"] = load_before, os.getloadavg()[0]
+    out["cpu_steal"] = steal_fraction(cpu_before, cpu_times())
+    return out
+
+
+def optimise(algo: Any, horizon: int) -> dict[str, Any]:
+    """One optimisation as ``learn()`` runs it; the policy is restored afterwards."""
+    from sb3_pilco.pilco import planning
+
+    saved = copy.deepcopy(algo.policy.state_dict())
+    result = planning.optimise_policy(algo, horizon)
+    algo.policy.load_state_dict(saved)
+    return {
+        "seconds": result.seconds,
+        "evaluations": result.evaluations,
+        "iterations": result.iterations,
+        "restarts": result.restarts,
+        "failed_evaluations": result.failed_evaluations,
+        "initial_J": result.initial_value,
+        "best_J": result.best_value,
+        "values": list(result.values),
+    }
+
+
+# ----------------------------------------------------------------------------------------------- driver
+def parse_optimise(items: list[str]) -> set[tuple[int, int]]:
+    out = set()
+    for item in items:
+        trial, _, horizon = item.partition(":")
+        out.add((int(trial), int(horizon)))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoints", type=Path, help="folder of one run's per-trial checkpoints")
+    parser.add_argument("--trials", type=int, nargs="+", default=[3, 5, 8])
+    parser.add_argument("--horizons", type=int, nargs="+", default=[25, 45, 60])
+    parser.add_argument("--threads", type=int, nargs="+", default=[1])
+    parser.add_argument("--optimise", nargs="*", default=[], metavar="K:H", help="also optimise these cases")
+    parser.add_argument("--cold", action="store_true", help="optimisations also from a fresh policy")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("--allow-dirty", action="store_true")
+    parser.add_argument("--_case", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args._case:
+        print(json.dumps(run_case(json.loads(args._case))))
+        return 0
+    if args.checkpoints is None or args.out is None:
+        parser.error("--checkpoints and --out are required")
+    revision = git_revision()
+    if revision["dirty"] and not args.allow_dirty:
+        parser.error("the work tree has uncommitted changes: commit first (records must name a clean commit)")
+    optimise_cases = parse_optimise(args.optimise)
+    records = []
+    for threads in args.threads:
+        for trial in args.trials:
+            for horizon in args.horizons:
+                case = {
+                    "checkpoints": str(args.checkpoints),
+                    "trial": trial,
+                    "H": horizon,
+                    "threads": threads,
+                    "repeats": args.repeats,
+                    "optimise": (trial, horizon) in optimise_cases,
+                    "cold": args.cold,
+                }
+                env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+                proc = subprocess.run(
+                    [sys.executable, __file__, "--_case", json.dumps(case)],
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                    check=False,
+                )
+                if proc.returncode != 0:
+                    print(proc.stderr, file=sys.stderr)
+                    return proc.returncode
+                record = {
+                    "schema": SCHEMA,
+                    **json.loads(proc.stdout.strip().splitlines()[-1]),
+                    "checkpoints": str(args.checkpoints),
+                    "commit": revision["commit"],
+                    "dirty": revision["dirty"],
+                    "machine": machine_info(),
+                    "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+                    "versions": package_versions(),
+                }
+                records.append(record)
+                print(
+                    f"trial {trial} H {horizon} T {threads}: N {record['N']} M {record['sparse_M']} "
+                    f"J+dJ {record['J_grad_s']:.2f} s, kernel {record['kernel_J_grad_s']:.2f} s, "
+                    f"ratio {record['loop_over_kernel']:.2f}, steal {record['cpu_steal']}",
+                    flush=True,
+                )
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(json.dumps(records, indent=1, allow_nan=True) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

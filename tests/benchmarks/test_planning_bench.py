@@ -1,0 +1,57 @@
+"""``benchmarks/planning.py`` on the checkpoints of a tiny run: the loop's objective, as learn() built it."""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmarks import planning as bench
+from sb3_pilco import PILCO, CheckpointEveryTrial
+from sb3_pilco.pilco import planning
+from tests.support.pilco_envs import pendulum, tiny_pilco
+
+pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("checkpoints")
+    model = PILCO("LinearPolicy", pendulum(), **tiny_pilco())
+    model.learn(total_timesteps=95, callback=CheckpointEveryTrial(folder))
+    assert model.n_trials >= 3
+    return folder, model
+
+
+def test_the_problem_of_trial_k_is_the_one_the_run_optimised(run):
+    """Optimising the reconstructed problem of trial 2 gives the policy that flew trial 2, and its J."""
+    folder, _ = run
+    algo = bench.load_problem_state(folder, 2)
+    flown = PILCO.load(folder / "pilco_2_trials.zip")
+    horizon = int(flown.flight_log[-1]["horizon"])
+    planning.optimise_policy(algo, horizon)
+    for name, value in flown.policy.state_dict().items():
+        assert algo.policy.state_dict()[name].allclose(value, rtol=1e-9, atol=1e-12), name
+    j = planning.predict_trajectory(algo, horizon).total.item()
+    assert j == pytest.approx(flown.flight_log[-1]["predicted_cost"], rel=1e-9)
+
+
+def test_run_case_times_the_loop_and_its_kernel(run):
+    folder, _ = run
+    case = {"checkpoints": str(folder), "trial": 3, "H": 3, "threads": 1, "repeats": 1, "optimise": True}
+    record = bench.run_case({**case, "cold": True})
+    assert record["N"] > 0 and record["sparse_M"] is None
+    for key in ("setup_s", "J_s", "J_grad_s", "kernel_J_s", "kernel_J_grad_s"):
+        assert record[key] > 0, key
+    assert set(record["profile_s"]) == {"controller", "reward_cost", "dynamics_moment_matching", "backward"}
+    assert all(v >= 0 for v in record["profile_s"].values())
+    for start in ("warm", "cold"):
+        opt = record["optimisations"][start]
+        assert opt["evaluations"] == len(opt["values"]) >= 1
+        assert opt["best_J"] == pytest.approx(min(opt["values"]))
+    assert record["optimisations"]["cold"]["initial_J"] != pytest.approx(
+        record["optimisations"]["warm"]["initial_J"]
+    )
+
+
+def test_the_first_trial_has_no_problem(run):
+    with pytest.raises(ValueError, match="trial must be >= 2"):
+        bench.load_problem_state(run[0], 1)

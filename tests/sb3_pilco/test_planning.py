@@ -1,0 +1,84 @@
+"""The planning step: the problem formed once per optimisation, and an optimisation that lowers J."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from sb3_pilco import PILCO
+from sb3_pilco.pilco import planning
+from tests.support.pilco_envs import pendulum, tiny_pilco
+
+pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
+
+
+@pytest.fixture(scope="module", params=["reward_model", "saturating"])
+def fitted(request) -> PILCO:
+    """A tiny model after two iterations (fitted GPs, a learned policy), in each cost mode."""
+    cost = None if request.param == "reward_model" else "saturating"
+    kwargs = tiny_pilco() if cost is None else tiny_pilco(cost=cost)
+    model = PILCO("LinearPolicy", pendulum(), **kwargs)
+    model.learn(total_timesteps=70)
+    assert model.dynamics is not None and model.n_policy_optimisations >= 1
+    return model
+
+
+def perturbed(model: PILCO, scale: float, seed: int) -> None:
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.policy.parameters():
+            p.add_(scale * torch.randn(p.shape, dtype=p.dtype, generator=gen))
+
+
+def test_the_problem_does_not_depend_on_the_policy(fitted):
+    """A problem formed at θ₁ predicts J(θ₂) as a problem formed at θ₂ does (it holds no θ)."""
+    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    try:
+        problem = planning.planning_problem(fitted, 4)
+        before = problem.trajectory(fitted.policy).total.item()
+        perturbed(fitted, 0.3, seed=1)
+        after_kept = problem.trajectory(fitted.policy).total.item()
+        after_fresh = planning.predict_trajectory(fitted, 4).total.item()
+    finally:
+        fitted.policy.load_state_dict(saved)
+    assert after_kept == pytest.approx(after_fresh, rel=1e-12, abs=1e-12)
+    assert after_kept != pytest.approx(before, rel=1e-6)  # the perturbation changed J: the test can fail
+
+
+@pytest.mark.parametrize("fitted", ["reward_model"], indirect=True)
+def test_reward_cost_block_equals_cost_moments(fitted):
+    gen = torch.Generator().manual_seed(0)
+    dim = fitted.observation_space.shape[0]
+    mean = torch.randn(5, dim, dtype=torch.float64, generator=gen)
+    root = 0.1 * torch.randn(5, dim, dim, dtype=torch.float64, generator=gen)
+    cov = root @ root.mT + 1e-3 * torch.eye(dim, dtype=torch.float64)
+    block = fitted.reward_model.cost_block()(mean, cov)
+    direct = fitted.reward_model.cost_moments(mean, cov)
+    for name in ("mean", "cov", "cross"):
+        torch.testing.assert_close(getattr(block, name), getattr(direct, name), rtol=0, atol=0)
+
+
+def test_optimise_policy_lowers_j_and_reports_every_evaluation(fitted):
+    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    try:
+        perturbed(fitted, 0.5, seed=2)  # away from the optimum found in learn(): room to improve
+        start_j = planning.predict_trajectory(fitted, 4).total.item()
+        result = planning.optimise_policy(fitted, 4)
+        end_j = planning.predict_trajectory(fitted, 4).total.item()
+    finally:
+        fitted.policy.load_state_dict(saved)
+    assert result.evaluations == len(result.values) >= 2
+    assert result.values[0] == pytest.approx(start_j, rel=1e-12)
+    assert result.best_value == pytest.approx(min(result.values), rel=1e-12)
+    assert end_j == pytest.approx(result.best_value, rel=1e-9)  # the policy is left at the best point
+    assert end_j < start_j - 1e-6
+    assert result.seconds > 0
+
+
+def test_flight_log_counts_the_evaluations(fitted):
+    entries = [f for f in fitted.flight_log if f["rerun"] == 0]
+    assert entries and all(f["policy_opt_evals"] >= 1 for f in entries)
+    assert np.all(
+        np.array([f["policy_opt_evals"] for f in entries]) <= max(1, int(1.25 * fitted.policy_opt_iters))
+    )
