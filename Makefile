@@ -8,8 +8,17 @@ EXTRAS := dev,render,progress,docs,ray
 
 .PHONY: install lock test test-all demo lint format bench docs clean
 
+# The Python minor version that the lock was made with (its "# Python: X.Y.Z" line).
+LOCK_PYTHON := $(shell sed -n 's/^\# Python: \([0-9]*\.[0-9]*\).*/\1/p' constraints.txt)
+
+# A changed lock or pyproject.toml rebuilds .venv from nothing: installing over an old one would keep packages
+# that the lock no longer has.
 $(STAMP): pyproject.toml constraints.txt
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@$(PYTHON) -c 'import sys; v = "%d.%d" % sys.version_info[:2]; sys.exit(0 if v == "$(LOCK_PYTHON)" else \
+		"$(PYTHON) is Python " + v + ", but constraints.txt is the lock for Python $(LOCK_PYTHON): " \
+		"run make with PYTHON=python$(LOCK_PYTHON), or regenerate the lock with make lock")'
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade pip setuptools wheel $(PIP_FLAGS)
 	# torch first, from the pinned CPU build, so nothing resolves a CUDA build
 	$(BIN)/python -m pip install $(PIP_FLAGS) torch

@@ -45,14 +45,17 @@ _DAMAGED_MEMBER = (
 _REQUIRED = ("policy_class", "observation_space", "action_space")
 
 
-#: What ``PILCO.load`` takes, as SB3's ``BaseAlgorithm.load`` (``save_util.open_path``): a path, or an open
-#: buffered binary file such as ``open(path, "rb")`` or ``io.BytesIO``.
-ModelFile = str | os.PathLike[str] | io.BufferedIOBase
+#: The open files that SB3's ``BaseAlgorithm.load`` reads (``save_util.open_path`` accepts these types and
+#: paths as ``str`` or ``pathlib.Path``): ``open(path, "rb")``, ``open(path, "r+b")`` and ``io.BytesIO``.
+OPEN_FILE_TYPES = (io.BufferedReader, io.BufferedRandom, io.BytesIO)
+#: What ``PILCO.load`` takes: a path (any ``os.PathLike`` is passed on to SB3 as a ``pathlib.Path``) or one of
+#: :data:`OPEN_FILE_TYPES`.
+ModelFile = str | os.PathLike[str] | io.BufferedReader | io.BufferedRandom | io.BytesIO
 
 
 def _open_zip(path: ModelFile) -> zipfile.ZipFile:
     """The zip at ``path`` (SB3's rule: ``path``, else ``path.zip``) or in an open buffered binary file."""
-    if isinstance(path, io.BufferedIOBase):
+    if isinstance(path, OPEN_FILE_TYPES):
         return zipfile.ZipFile(path)
     candidate = Path(path)
     if not candidate.exists() and Path(f"{candidate}.zip").exists():
@@ -60,13 +63,13 @@ def _open_zip(path: ModelFile) -> zipfile.ZipFile:
     return zipfile.ZipFile(candidate)
 
 
-def check_model_file(path: Any, custom_objects: dict[str, Any] | None = None) -> None:
+def check_model_file(path: ModelFile, custom_objects: dict[str, Any] | None = None) -> None:
     """Raise a ``ValueError`` naming ``path`` unless its ``data`` part describes a PILCO model.
 
     :raises TypeError: if ``path`` is neither a path nor an open buffered binary file.
     :raises OSError: if the file cannot be opened (e.g. ``FileNotFoundError``).
     """
-    if not isinstance(path, str | os.PathLike | io.BufferedIOBase):
+    if not isinstance(path, str | os.PathLike | OPEN_FILE_TYPES):
         raise TypeError(
             "PILCO.load needs a path or an open buffered binary file (open(path, 'rb'), io.BytesIO), got "
             f"{type(path).__name__}"
@@ -86,7 +89,7 @@ def check_model_file(path: Any, custom_objects: dict[str, Any] | None = None) ->
             f"{type(e).__name__}: {e}"
         ) from e
     finally:
-        if isinstance(path, io.BufferedIOBase) and path.seekable():
+        if isinstance(path, OPEN_FILE_TYPES) and path.seekable():
             path.seek(0)
     missing = [key for key in _REQUIRED if key not in data]
     if missing:
@@ -117,6 +120,8 @@ def load(
     :raises ValueError: for a file that is not a complete PILCO model zip, and as SB3 for a mismatching env.
     """
     check_model_file(path, custom_objects)
+    if isinstance(path, os.PathLike) and not isinstance(path, Path):
+        path = Path(os.fspath(path))  # SB3 opens str and pathlib.Path only
     sb3_load = BaseAlgorithm.load.__func__  # type: ignore[attr-defined]
     try:
         return sb3_load(cls, path, env, device, custom_objects, print_system_info, force_reset, **kwargs)

@@ -10,12 +10,14 @@ This extends ``test_bad_input.py`` (fixed bad spaces, settings and env outputs) 
 
 from __future__ import annotations
 
+import gzip
 import io
 import json
 import math
 import re
 import string
 import zipfile
+from pathlib import PurePosixPath
 
 import numpy as np
 import pytest
@@ -257,9 +259,13 @@ def test_load_takes_what_sb3_takes(model, saved, tmp_path) -> None:
         np.testing.assert_array_equal(PILCO.load(file).predict(obs)[0], expected)
     np.testing.assert_array_equal(PILCO.load(path).predict(obs)[0], expected)
     np.testing.assert_array_equal(PILCO.load(str(path)[: -len(".zip")]).predict(obs)[0], expected)
+    np.testing.assert_array_equal(PILCO.load(PurePosixPath(path)).predict(obs)[0], expected)  # any PathLike
+    np.testing.assert_array_equal(PILCO.load(io.BytesIO(saved)).predict(obs)[0], expected)
     for mode, buffering in (("rb", 0), ("r", -1)):
         with open(path, mode, buffering=buffering) as file, pytest.raises(TypeError, match="buffered binary"):
             PILCO.load(file)
+    with gzip.GzipFile(path, "rb") as file, pytest.raises(TypeError, match="buffered binary"):
+        PILCO.load(file)  # a BufferedIOBase that SB3 does not open
 
 
 @SETTINGS

@@ -1,0 +1,92 @@
+"""Markdown tables from the records of ``benchmarks/planning.py``.
+
+Usage::
+
+    python benchmarks/planning_table.py benchmarks/results/planning/*.json
+
+Two tables: the cost of one evaluation (forming the problem, J, J + ∇J, the kernel benchmark's case of the
+same size and their ratio, and the profile split), and the optimisations (evaluations, J at the start and at
+the end, and the evaluations the run needed to reach 90 % and 99 % of its improvement).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def running_best(values: list[float]) -> np.ndarray:
+    """``(n,)`` the lowest J seen up to each evaluation."""
+    return np.minimum.accumulate(np.asarray(values, dtype=np.float64))
+
+
+def evaluations_to(values: list[float], target: float) -> int | None:
+    """1-based index of the first evaluation whose running best is ≤ ``target`` (None if never)."""
+    reached = np.nonzero(running_best(values) <= target)[0]
+    return int(reached[0]) + 1 if reached.size else None
+
+
+def evaluations_to_share(values: list[float], share: float) -> int | None:
+    """Evaluations until ``share`` (e.g. 0.9) of the whole improvement ``J_0 − min J`` was made."""
+    first, best = values[0], min(values)
+    return evaluations_to(values, first - share * (first - best))
+
+
+def cost_table(records: list[dict[str, Any]]) -> str:
+    lines = [
+        "| trial | N | M | H | threads | set-up [s] | J [s] | J+∇J [s] | kernel J+∇J [s] | loop / kernel "
+        "| controller / dynamics / cost / backward [s] | load | steal |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|",
+    ]
+    for r in records:
+        p = r["profile_s"]
+        split = " / ".join(
+            f"{p[k]:.2f}" for k in ("controller", "dynamics_moment_matching", "reward_cost", "backward")
+        )
+        lines.append(
+            f"| {r['trial']} | {r['N']} | {r['sparse_M'] or ''} | {r['H']} | {r['threads']} "
+            f"| {r['setup_s']:.3f} | {r['J_s']:.2f} | {r['J_grad_s']:.2f} | {r['kernel_J_grad_s']:.2f} "
+            f"| {r['loop_over_kernel']:.2f} | {split} | {r['load_avg_1m_before']:.2f} "
+            f"| {100 * (r['cpu_steal'] or 0):.1f} % |"
+        )
+    return "\n".join(lines)
+
+
+def optimisation_table(records: list[dict[str, Any]]) -> str:
+    lines = [
+        "| trial | H | threads | start | evaluations | J first | J best | to 90 % | to 99 % | wall [s] "
+        "| s / evaluation |",
+        "|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in records:
+        for start, o in sorted(r.get("optimisations", {}).items(), key=lambda kv: kv[0] != "warm"):
+            values = o["values"]
+            lines.append(
+                f"| {r['trial']} | {r['H']} | {r['threads']} | {start} | {o['evaluations']} "
+                f"| {o['initial_J']:.2f} | {o['best_J']:.2f} | {evaluations_to_share(values, 0.9)} "
+                f"| {evaluations_to_share(values, 0.99)} | {o['seconds']:.0f} "
+                f"| {o['seconds'] / max(o['evaluations'], 1):.2f} |"
+            )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("files", type=Path, nargs="+")
+    args = parser.parse_args(argv)
+    records = [r for f in args.files for r in json.loads(f.read_text())]
+    commits = sorted({r["commit"][:7] for r in records})
+    print(f"Records: {', '.join(str(f) for f in args.files)} (commits {', '.join(commits)})\n")
+    print(cost_table(records))
+    if any(r.get("optimisations") for r in records):
+        print()
+        print(optimisation_table([r for r in records if r.get("optimisations")]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
