@@ -33,6 +33,10 @@ from sb3_pilco.common.warnings import PILCONumericalError
 __all__ = ["GuardedLBFGS", "LBFGSRun", "NonFiniteObjective"]
 
 
+class _Stalled(Exception):
+    """Raised inside the closure when the stall rule fires; ends the run as converged."""
+
+
 class NonFiniteObjective(ArithmeticError):
     """An evaluation of the objective failed (NaN/inf value or gradient, or a guarded exception).
 
@@ -47,11 +51,13 @@ class LBFGSRun:
 
     :param iterations: L-BFGS iterations of this run (torch's ``n_iter``; each is one line search).
     :param failure: the failure that stopped the run, or None when L-BFGS ended by itself (tolerance reached
-        or budget spent).
+        or budget spent) or the stall rule stopped it.
+    :param stalled: the stall rule stopped the run (see :class:`GuardedLBFGS`).
     """
 
     iterations: int
     failure: NonFiniteObjective | None
+    stalled: bool = False
 
 
 class GuardedLBFGS:
@@ -71,7 +77,11 @@ class GuardedLBFGS:
         of stopping (see the module notes).
     :param catch: exception types from ``objective`` that count as a failure; others propagate.
     :param name: the objective's name in failure messages (e.g. ``"J"``).
-    :raises ValueError: if ``params`` is empty.
+    :param stall_evals: with ``stall_rtol``, the stall rule: stop once the best objective has improved by
+        at most ``stall_rtol · |best|`` over the last ``stall_evals`` finite evaluations. None: no such rule
+        (L-BFGS runs until its tolerances or its budget stop it).
+    :param stall_rtol: the relative improvement that counts as none (see ``stall_evals``).
+    :raises ValueError: if ``params`` is empty, or the stall rule is malformed.
     """
 
     def __init__(
@@ -86,10 +96,18 @@ class GuardedLBFGS:
         back_off: bool = False,
         catch: tuple[type[Exception], ...] = (PILCONumericalError,),
         name: str = "the objective",
+        stall_evals: int | None = None,
+        stall_rtol: float = 0.0,
     ) -> None:
         self.params = list(params)
         if not self.params:
             raise ValueError("GuardedLBFGS needs at least one parameter to optimise")
+        if stall_evals is not None and (int(stall_evals) < 1 or not stall_rtol >= 0.0):
+            raise ValueError(
+                f"the stall rule needs stall_evals >= 1 and stall_rtol >= 0, got {stall_evals}, {stall_rtol}"
+            )
+        self.stall_evals = None if stall_evals is None else int(stall_evals)
+        self.stall_rtol = float(stall_rtol)
         self.objective = objective
         self.lr = lr
         self.history_size = history_size
@@ -133,12 +151,22 @@ class GuardedLBFGS:
             line_search_fn="strong_wolfe",
         )
         failure: NonFiniteObjective | None = None
+        stalled = False
         try:
             optimiser.step(self._closure)
         except NonFiniteObjective as err:
             failure = err
+        except _Stalled:
+            stalled = True
         iterations = int(optimiser.state.get(self.params[0], {}).get("n_iter", 0))
-        return LBFGSRun(iterations, failure)
+        return LBFGSRun(iterations, failure, stalled)
+
+    def stalled(self) -> bool:
+        """The stall rule: the best value improved by at most ``stall_rtol·|best|`` over ``stall_evals``."""
+        if self.stall_evals is None or len(self.values) <= self.stall_evals:
+            return False
+        best_then = min(self.values[: -self.stall_evals])
+        return best_then - self.best_value <= self.stall_rtol * abs(self.best_value)
 
     def restore_best(self) -> None:
         """Copy the best parameters seen (the start if none was finite) back into ``params``."""
@@ -180,4 +208,6 @@ class GuardedLBFGS:
             self.best_value = current
             self.best_params = [p.detach().clone() for p in self.params]
             self.grad_norm = math.sqrt(norm_sq)
+        if self.stalled():
+            raise _Stalled
         return value

@@ -69,7 +69,7 @@ def check_model_file(path: ModelFile, custom_objects: dict[str, Any] | None = No
     :raises TypeError: if ``path`` is neither a path nor an open buffered binary file.
     :raises OSError: if the file cannot be opened (e.g. ``FileNotFoundError``).
     """
-    if not isinstance(path, str | os.PathLike | OPEN_FILE_TYPES):
+    if not isinstance(path, (str, os.PathLike, *OPEN_FILE_TYPES)):
         raise TypeError(
             "PILCO.load needs a path or an open buffered binary file (open(path, 'rb'), io.BytesIO), got "
             f"{type(path).__name__}"

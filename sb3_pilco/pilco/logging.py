@@ -92,6 +92,7 @@ def record_policy_optimisation(
     logger.record("train/policy_grad_norm", float(result.grad_norm))
     logger.record("train/policy_restarts", float(result.restarts))
     logger.record("train/policy_failed_evals", float(result.failed_evaluations))
+    logger.record("train/policy_opt_stalled", float(result.stalled))
     logger.record("train/learning_rate", lr)
     logger.record("time/policy_opt_s", float(seconds))
 

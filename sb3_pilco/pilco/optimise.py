@@ -44,6 +44,7 @@ class OptimisationResult:
     :param failed_evaluations: line-search points where J was not finite (backed off from).
     :param values: the objective at every finite evaluation, in order (``evaluations`` of them).
     :param seconds: wall-clock seconds of the whole optimisation.
+    :param stalled: the stall rule ended it (``stall_evals``), before the budget.
     """
 
     best_value: float
@@ -55,6 +56,7 @@ class OptimisationResult:
     failed_evaluations: int = 0
     values: tuple[float, ...] = ()
     seconds: float = 0.0
+    stalled: bool = False
 
 
 def minimise_lbfgs(
@@ -67,6 +69,8 @@ def minimise_lbfgs(
     max_restarts: int = 2,
     perturb_std: float = 0.01,
     history_size: int = 20,
+    stall_evals: int | None = None,
+    stall_rtol: float = 0.0,
 ) -> OptimisationResult:
     """Minimise a scalar ``objective()`` over the trainable parameters of ``module``, in place.
 
@@ -81,6 +85,9 @@ def minimise_lbfgs(
     :param max_restarts: restarts after a numerical failure at the start point.
     :param perturb_std: std of the perturbation when no finite point was found yet.
     :param history_size: L-BFGS memory.
+    :param stall_evals: stop once the best J improved by at most ``stall_rtol·|J|`` over this many
+        evaluations (:class:`~sb3_pilco.common.lbfgs.GuardedLBFGS`); None runs to the budget.
+    :param stall_rtol: the relative improvement that counts as none.
     :return: an :class:`OptimisationResult`; ``module`` holds the best parameters found.
     :raises ValueError: if ``module`` has no trainable parameters.
     """
@@ -89,7 +96,17 @@ def minimise_lbfgs(
     if not params:
         raise ValueError("the policy has no trainable parameters")
     eval_budget = int(max_evals) if max_evals is not None else max(1, int(1.25 * max_iter))
-    lbfgs = GuardedLBFGS(objective, params, lr=lr, history_size=history_size, back_off=True, name="J")
+    lbfgs = GuardedLBFGS(
+        objective,
+        params,
+        lr=lr,
+        history_size=history_size,
+        back_off=True,
+        name="J",
+        stall_evals=stall_evals,
+        stall_rtol=stall_rtol,
+    )
+    stalled = False
 
     iterations = 0
     restarts = 0
@@ -97,6 +114,7 @@ def minimise_lbfgs(
     while iters_left > 0 and lbfgs.evaluations < eval_budget:
         run = lbfgs.run(max_iter=iters_left, max_eval=max(1, eval_budget - lbfgs.evaluations))
         iterations += run.iterations
+        stalled = run.stalled
         if run.failure is None:
             break
         err = run.failure
@@ -132,4 +150,5 @@ def minimise_lbfgs(
         failed_evaluations=lbfgs.failed_evaluations,
         values=tuple(lbfgs.values),
         seconds=time.perf_counter() - start,
+        stalled=stalled,
     )

@@ -82,6 +82,9 @@ class PILCO(BaseAlgorithm):
     :param policy_opt_iters: L-BFGS iterations per policy optimisation (pmediano: 50 line searches).
     :param policy_opt_max_evals: most evaluations of ``J`` per optimisation (``1.25·policy_opt_iters``).
     :param policy_restarts: restarts after a NaN/inf objective or a failed Cholesky at the start point.
+    :param policy_opt_stall: ``(evals, rtol)``: end a policy optimisation early once the best ``J`` has
+        improved by at most ``rtol·|J|`` over the last ``evals`` evaluations. None (default): every
+        optimisation spends its budget.
     :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions (None: never).
     :param n_inducing: inducing inputs of the sparse GP.
     :param gp_kwargs: extra dynamics-GP arguments: ``noise_floor``; sparse only: ``learn_inducing``
@@ -131,6 +134,7 @@ class PILCO(BaseAlgorithm):
         policy_opt_iters: int = 50,
         policy_opt_max_evals: int | None = None,
         policy_restarts: int = 2,
+        policy_opt_stall: tuple[int, float] | None = None,
         sparse_threshold: int | None = 300,
         n_inducing: int = 200,
         gp_kwargs: dict[str, Any] | None = None,
@@ -183,6 +187,14 @@ class PILCO(BaseAlgorithm):
         self.policy_opt_iters = int(policy_opt_iters)
         self.policy_opt_max_evals = policy_opt_max_evals
         self.policy_restarts = int(policy_restarts)
+        if policy_opt_stall is not None:
+            evals, rtol = policy_opt_stall
+            if int(evals) < 1 or not float(rtol) >= 0.0:
+                raise ValueError(
+                    f"policy_opt_stall must be (evals >= 1, rtol >= 0) or None, got {policy_opt_stall}"
+                )
+            policy_opt_stall = (int(evals), float(rtol))
+        self.policy_opt_stall = policy_opt_stall
         self.sparse_threshold = sparse_threshold
         self.n_inducing = int(n_inducing)
         self.gp_kwargs = {"learn_inducing": False, **(gp_kwargs or {})}

@@ -158,6 +158,12 @@ def predict_trajectory(algo: PILCO, horizon: int, *, checkpoint: bool = False) -
     return planning_problem(algo, horizon).trajectory(algo.policy, checkpoint=checkpoint)
 
 
+def stall_settings(algo: PILCO) -> dict[str, Any]:
+    """``minimise_lbfgs``'s stall rule from ``policy_opt_stall`` (none when it is None)."""
+    stall = algo.policy_opt_stall
+    return {} if stall is None else {"stall_evals": stall[0], "stall_rtol": stall[1]}
+
+
 def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
     """Minimise ``J(θ)`` over ``horizon`` steps with L-BFGS (strong Wolfe), warm-started; log it.
 
@@ -184,6 +190,7 @@ def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
         max_iter=algo.policy_opt_iters,
         max_evals=algo.policy_opt_max_evals,
         max_restarts=algo.policy_restarts,
+        **stall_settings(algo),
     )
     algo.policy.set_training_mode(False)
     with torch.no_grad():

@@ -82,3 +82,21 @@ def test_flight_log_counts_the_evaluations(fitted):
     assert np.all(
         np.array([f["policy_opt_evals"] for f in entries]) <= max(1, int(1.25 * fitted.policy_opt_iters))
     )
+
+
+def test_policy_opt_stall_reaches_the_optimiser(fitted):
+    """``policy_opt_stall=(2, 1.0)``: any gain under |J| over 2 evaluations ends it at the third."""
+    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    try:
+        fitted.policy_opt_stall = (2, 1.0)
+        result = planning.optimise_policy(fitted, 4)
+    finally:
+        fitted.policy_opt_stall = None
+        fitted.policy.load_state_dict(saved)
+    assert result.stalled and result.evaluations == 3
+
+
+@pytest.mark.parametrize("stall", [(0, 1e-3), (5, -1.0), (5, float("nan"))])
+def test_policy_opt_stall_rejects_bad_settings(stall):
+    with pytest.raises(ValueError, match="policy_opt_stall"):
+        PILCO("LinearPolicy", pendulum(), policy_opt_stall=stall, **tiny_pilco())

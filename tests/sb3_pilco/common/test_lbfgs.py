@@ -98,3 +98,51 @@ def test_non_finite_gradient_is_a_failure():
 def test_needs_parameters():
     with pytest.raises(ValueError, match="at least one parameter"):
         GuardedLBFGS(lambda: torch.zeros((), dtype=F64), [])
+
+
+def rosenbrock(w: torch.Tensor) -> torch.Tensor:
+    """A curved valley: L-BFGS improves J at almost every evaluation for dozens of them (as PILCO's J)."""
+    return 100.0 * (w[1:] - w[:-1] ** 2).square().sum() + (1.0 - w[:-1]).square().sum() - 5.0
+
+
+def test_values_are_every_finite_evaluation_in_order():
+    w = torch.full((4,), -1.0, dtype=F64, requires_grad=True)
+    lbfgs = GuardedLBFGS(lambda: rosenbrock(w), [w])
+    lbfgs.run(max_iter=10, max_eval=15)
+    assert len(lbfgs.values) == lbfgs.evaluations and lbfgs.values[0] == lbfgs.initial_value
+    assert min(lbfgs.values) == lbfgs.best_value
+
+
+def test_stall_rule_ends_a_converged_run_early():
+    # a quartic bowl: the gains shrink geometrically and torch's own tolerances are switched off
+    w = torch.ones(3, dtype=F64, requires_grad=True)
+    lbfgs = GuardedLBFGS(
+        lambda: (w**4).sum() - 1.0,
+        [w],
+        stall_evals=3,
+        stall_rtol=1e-6,
+        tolerance_grad=0.0,
+        tolerance_change=0.0,
+    )
+    run = lbfgs.run(max_iter=500, max_eval=1000)
+    assert run.stalled and run.failure is None
+    assert lbfgs.evaluations < 200
+    assert lbfgs.best_value == pytest.approx(-1.0, abs=1e-5)
+    # the rule fired on the evaluations it names: no more than stall_rtol·|best| gained over the last 3
+    assert min(lbfgs.values[:-3]) - lbfgs.best_value <= 1e-6 * abs(lbfgs.best_value)
+    assert not GuardedLBFGS(lambda: quadratic(w), [w], stall_evals=3).stalled()  # nothing seen yet
+
+
+def test_stall_rule_lets_a_falling_objective_run():
+    w = torch.full((4,), -1.0, dtype=F64, requires_grad=True)
+    lbfgs = GuardedLBFGS(lambda: rosenbrock(w), [w], stall_evals=5, stall_rtol=1e-3)
+    run = lbfgs.run(max_iter=20, max_eval=25)
+    assert not run.stalled
+    assert lbfgs.evaluations >= 20
+
+
+@pytest.mark.parametrize("evals, rtol", [(0, 1e-3), (3, -1.0), (3, math.nan)])
+def test_stall_rule_rejects_bad_settings(evals, rtol):
+    w = torch.zeros(1, dtype=F64, requires_grad=True)
+    with pytest.raises(ValueError, match="stall"):
+        GuardedLBFGS(lambda: quadratic(w), [w], stall_evals=evals, stall_rtol=rtol)
