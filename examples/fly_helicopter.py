@@ -54,8 +54,8 @@ class Args:
     """``reward_model`` (the library default: a GP learns the cost from the rewards, no prior knowledge) or
     ``saturating`` (known cost around the origin, width 1: prior knowledge of the target; see
     ``fly_helicopter_known_cost.py``)"""
-    n_threads: int = 1
-    """torch threads while learning (PILCO's many small kernels gain nothing from more)"""
+    n_threads: str = "auto"
+    """torch threads while learning: ``auto`` (the library default, at most 2) or a number"""
     out_dir: str = "runs/fly_helicopter"
     """folder for the model, the GIF, the summary and TensorBoard logs (a sub-folder per MDP)"""
     tensorboard: bool = True
@@ -74,7 +74,10 @@ class Args:
     def pilco_kwargs(self) -> dict[str, Any]:
         """Constructor settings of PILCO: the library defaults, plus the cost mode and the smoke budgets."""
         kwargs: dict[str, Any] = dict(
-            cost=self.cost, n_threads=self.n_threads, seed=self.seed, verbose=self.verbose
+            cost=self.cost,
+            n_threads=self.n_threads if self.n_threads == "auto" else int(self.n_threads),
+            seed=self.seed,
+            verbose=self.verbose,
         )
         if self.cost == "saturating":
             kwargs["cost_kwargs"] = dict(target=np.zeros(12), width=1.0)

@@ -122,12 +122,35 @@ def safe_cholesky(matrix: torch.Tensor, *, what: str = "matrix") -> torch.Tensor
     )
 
 
+#: Threads of ``n_threads="auto"``: two measured faster than one on the loop's objective on a 2-core VM
+#: (``benchmarks/results/planning/threads_*.json``); more were not measured.
+AUTO_THREADS = 2
+
+
+def resolve_threads(n_threads: int | str | None) -> int | None:
+    """The torch thread count of a ``n_threads`` setting (None: leave torch's).
+
+    An int ≥ 1 as it is; ``"auto"``: ``min(2, torch.get_num_threads())``, so ``OMP_NUM_THREADS=1`` or a 1-core
+    machine gives 1.
+
+    :raises ValueError: for anything else.
+    """
+    if n_threads is None:
+        return None
+    if n_threads == "auto":
+        return max(1, min(AUTO_THREADS, torch.get_num_threads()))
+    if isinstance(n_threads, bool) or not isinstance(n_threads, int) or n_threads < 1:
+        raise ValueError(f"n_threads must be an int >= 1, 'auto' or None, got {n_threads!r}")
+    return n_threads
+
+
 @contextlib.contextmanager
-def torch_threads(n_threads: int | None) -> Iterator[None]:
-    """Run the block with ``torch.set_num_threads(n_threads)`` and restore the old count (None: unchanged)."""
+def torch_threads(n_threads: int | str | None) -> Iterator[None]:
+    """Run the block with the threads of :func:`resolve_threads`, then restore the old count."""
     previous = torch.get_num_threads()
-    if n_threads is not None:
-        torch.set_num_threads(int(n_threads))
+    threads = resolve_threads(n_threads)
+    if threads is not None:
+        torch.set_num_threads(threads)
     try:
         yield
     finally:

@@ -26,7 +26,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pilco.common.files import atomic_save
-from sb3_pilco.common.numerics import DTYPE, torch_threads
+from sb3_pilco.common.numerics import DTYPE, resolve_threads, torch_threads
 from sb3_pilco.models.data import TransitionDataset
 from sb3_pilco.pilco import _loading, experience, planning
 from sb3_pilco.pilco import logging as pilco_logging
@@ -93,7 +93,9 @@ class PILCO(BaseAlgorithm):
     :param start_var_floor: variance added to the estimated start covariance (pmediano ``Σ0 = 1e-4·I``).
     :param angle_indices: observation entries that are angles (sin/cos-augmented); ``None`` reads them from
         the env's ``observation_layout`` when it has one.
-    :param n_threads: ``torch.set_num_threads`` while learning (restored afterwards); ``None`` leaves it.
+    :param n_threads: torch threads while learning (restored afterwards): an int, ``"auto"`` (default:
+        ``min(2, torch.get_num_threads())``, so ``OMP_NUM_THREADS`` caps it), or None (leave torch's setting).
+        Run side-by-side jobs with ``n_threads=1``; see the docs (*Speed*) on ``OMP_WAIT_POLICY``.
     :param log_figures: log the cost and NLPD figures (TensorBoard only).
     :param checkpoint: gradient checkpointing per predicted step (less memory, about twice the time).
     :param policy_kwargs: extra arguments of the policy (:class:`~sb3_pilco.pilco.policies.PILCOPolicy`).
@@ -141,7 +143,7 @@ class PILCO(BaseAlgorithm):
         snr_threshold: float = 500.0,
         start_var_floor: float = 1e-4,
         angle_indices: tuple[int, ...] | list[int] | None = None,
-        n_threads: int | None = 1,
+        n_threads: int | str | None = "auto",
         log_figures: bool = True,
         checkpoint: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
@@ -200,6 +202,7 @@ class PILCO(BaseAlgorithm):
         self.gp_kwargs = {"learn_inducing": False, **(gp_kwargs or {})}
         self.snr_threshold = float(snr_threshold)
         self.start_var_floor = float(start_var_floor)
+        resolve_threads(n_threads)  # a bad value fails here, not at learn()
         self.n_threads = n_threads
         self.log_figures = bool(log_figures)
         self.checkpoint = bool(checkpoint)

@@ -1,0 +1,45 @@
+"""``n_threads``: an int, ``"auto"`` (at most 2, capped by torch's own count) or None, restored after."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from sb3_pilco import PILCO
+from sb3_pilco.common.numerics import resolve_threads, torch_threads
+from tests.support.pilco_envs import pendulum, tiny_pilco
+
+
+@pytest.fixture
+def torch_count():
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("available, expected", [(1, 1), (2, 2), (8, 2)])
+def test_auto_is_two_capped_by_torch(torch_count, available, expected):
+    torch.set_num_threads(available)
+    assert resolve_threads("auto") == expected
+    assert resolve_threads(3) == 3 and resolve_threads(None) is None
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "two", "AUTO"])
+def test_bad_settings_are_named(bad):
+    with pytest.raises(ValueError, match="n_threads"):
+        resolve_threads(bad)
+    with pytest.raises(ValueError, match="n_threads"):
+        PILCO("LinearPolicy", pendulum(), n_threads=bad, **tiny_pilco())
+
+
+def test_threads_are_set_inside_and_restored(torch_count):
+    torch.set_num_threads(1)
+    with torch_threads(2):
+        assert torch.get_num_threads() == 2
+    assert torch.get_num_threads() == 1
+    with torch_threads(None):
+        assert torch.get_num_threads() == 1
+
+
+def test_default_is_auto():
+    assert PILCO("LinearPolicy", pendulum(), **tiny_pilco()).n_threads == "auto"
