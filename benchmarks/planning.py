@@ -22,6 +22,9 @@ Per case (trial ``k``, horizon ``H``, threads ``T``), in a subprocess of its own
   process, so that ``loop_over_kernel = J_grad_s / kernel_J_grad_s`` compares like with like;
 * ``profile_s``: the forward pass split into the controller, the dynamics moment matching and the reward cost
   (each block timed around its calls), and ``backward``;
+* with ``--optimise k:H --variant NAME=JSON ... --rounds R``: instead, ``R`` rounds of whole optimisations,
+  each variant (PILCO settings such as ``n_threads`` or ``policy_opt_stall``) once per round, in turn, from
+  the same warm start: speeds compared as ratios within one run;
 * with ``--optimise k:H``: one whole optimisation by :func:`sb3_pilco.pilco.planning.optimise_policy`, warm
   from the run's policy (and from a fresh policy with ``--cold``), with J at every evaluation
   (``values``; the best so far is their running minimum), its wall time and the optimiser's bookkeeping
@@ -170,6 +173,12 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
     )
     out["kernel_J_s"], out["kernel_J_grad_s"] = kernel["J_s"], kernel["J_grad_s"]
     out["loop_over_kernel"] = out["J_grad_s"] / kernel["J_grad_s"]
+    if case.get("variants"):
+        # settings compared as ratios: every variant once per round, in turn, on the same warm problem
+        out["variants"] = {name: [] for name in case["variants"]}
+        for _ in range(case.get("rounds", 1)):
+            for name, settings in case["variants"].items():
+                out["variants"][name].append(optimise_with(algo, horizon, settings))
     if case.get("optimise"):
         out["optimisations"] = {"warm": optimise(algo, horizon)}
         if case.get("cold"):
@@ -183,6 +192,21 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
     out["load_avg_1m_before"], out["load_avg_1m_after"] = load_before, os.getloadavg()[0]
     out["cpu_steal"] = steal_fraction(cpu_before, cpu_times())
     return out
+
+
+def optimise_with(algo: Any, horizon: int, settings: dict[str, Any]) -> dict[str, Any]:
+    """:func:`optimise` with PILCO settings changed for it (``n_threads`` as learn() applies it)."""
+    from sb3_pilco.common.numerics import torch_threads
+
+    saved = {key: getattr(algo, key) for key in settings}
+    try:
+        for key, value in settings.items():
+            setattr(algo, key, tuple(value) if isinstance(value, list) else value)
+        with torch_threads(algo.n_threads):
+            return {"settings": settings, **optimise(algo, horizon)}
+    finally:
+        for key, value in saved.items():
+            setattr(algo, key, value)
 
 
 def optimise(algo: Any, horizon: int) -> dict[str, Any]:
@@ -201,6 +225,7 @@ def optimise(algo: Any, horizon: int) -> dict[str, Any]:
         "initial_J": result.initial_value,
         "best_J": result.best_value,
         "values": list(result.values),
+        "stalled": result.stalled,
     }
 
 
@@ -221,6 +246,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, nargs="+", default=[1])
     parser.add_argument("--optimise", nargs="*", default=[], metavar="K:H", help="also optimise these cases")
     parser.add_argument("--cold", action="store_true", help="optimisations also from a fresh policy")
+    parser.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        metavar="NAME=JSON",
+        help='with --optimise: optimise with these settings instead, in turn (JSON: {"n_threads": 2})',
+    )
+    parser.add_argument("--rounds", type=int, default=1, help="rounds of the variants (alternating)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path)
     parser.add_argument("--allow-dirty", action="store_true")
@@ -235,6 +268,10 @@ def main(argv: list[str] | None = None) -> int:
     if revision["dirty"] and not args.allow_dirty:
         parser.error("the work tree has uncommitted changes: commit first (records must name a clean commit)")
     optimise_cases = parse_optimise(args.optimise)
+    variants = {}
+    for item in args.variant:
+        name, _, settings = item.partition("=")
+        variants[name] = json.loads(settings)
     records = []
     for threads in args.threads:
         for trial in args.trials:
@@ -245,8 +282,10 @@ def main(argv: list[str] | None = None) -> int:
                     "H": horizon,
                     "threads": threads,
                     "repeats": args.repeats,
-                    "optimise": (trial, horizon) in optimise_cases,
+                    "optimise": (trial, horizon) in optimise_cases and not variants,
                     "cold": args.cold,
+                    "variants": variants if (trial, horizon) in optimise_cases else {},
+                    "rounds": args.rounds,
                 }
                 env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
                 proc = subprocess.run(

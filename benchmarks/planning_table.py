@@ -39,8 +39,8 @@ def evaluations_to_share(values: list[float], share: float) -> int | None:
 def cost_table(records: list[dict[str, Any]]) -> str:
     lines = [
         "| trial | N | M | H | threads | set-up [s] | J [s] | J+∇J [s] | kernel J+∇J [s] | loop / kernel "
-        "| controller / dynamics / cost / backward [s] | load | steal |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|",
+        "| controller / dynamics / cost / backward [s] | OMP_WAIT_POLICY | load | steal |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---:|",
     ]
     for r in records:
         p = r["profile_s"]
@@ -50,7 +50,8 @@ def cost_table(records: list[dict[str, Any]]) -> str:
         lines.append(
             f"| {r['trial']} | {r['N']} | {r['sparse_M'] or ''} | {r['H']} | {r['threads']} "
             f"| {r['setup_s']:.3f} | {r['J_s']:.2f} | {r['J_grad_s']:.2f} | {r['kernel_J_grad_s']:.2f} "
-            f"| {r['loop_over_kernel']:.2f} | {split} | {r['load_avg_1m_before']:.2f} "
+            f"| {r['loop_over_kernel']:.2f} | {split} | {r.get('omp_wait_policy') or 'unset'} "
+            f"| {r['load_avg_1m_before']:.2f} "
             f"| {100 * (r['cpu_steal'] or 0):.1f} % |"
         )
     return "\n".join(lines)

@@ -55,3 +55,16 @@ def test_run_case_times_the_loop_and_its_kernel(run):
 def test_the_first_trial_has_no_problem(run):
     with pytest.raises(ValueError, match="trial must be >= 2"):
         bench.load_problem_state(run[0], 1)
+
+
+def test_variants_alternate_and_restore_the_settings(run):
+    folder, _ = run
+    case = {"checkpoints": str(folder), "trial": 3, "H": 3, "threads": 1, "repeats": 1, "rounds": 2}
+    variants = {"old": {}, "stall": {"policy_opt_stall": [1, 10.0], "n_threads": 1}}
+    record = bench.run_case({**case, "variants": variants})
+    assert [len(v) for v in record["variants"].values()] == [2, 2]
+    old, stall = record["variants"]["old"][0], record["variants"]["stall"][0]
+    assert not old["stalled"] and stall["stalled"] and stall["evaluations"] == 2
+    assert stall["settings"] == variants["stall"]
+    # every round starts from the same warm policy: the first J is the same
+    assert {o["initial_J"] for v in record["variants"].values() for o in v} == {old["initial_J"]}
