@@ -27,6 +27,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -40,6 +41,7 @@ from benchmarks.suite.records import (  # noqa: E402
 )
 from heli_gym.tasks.mdps import sample_wind_params  # noqa: E402  (importing heli_gym registers the env)
 from sb3_pilco import PILCO  # noqa: E402
+from sb3_pilco.common.numerics import resolve_threads  # noqa: E402
 from sb3_pilco.pilco.callbacks import CheckpointEveryTrial  # noqa: E402
 
 SCHEMA = "pilco_learn/run/v1"
@@ -131,6 +133,7 @@ def run_one(task: Task, seed: int, overrides: dict[str, Any], args: argparse.Nam
         "load_avg_before": load_before,
         "load_avg_after": os.getloadavg(),
         "cpu_steal": steal_fraction(cpu_before, cpu_times()),
+        "torch_threads": resolve_threads(model.n_threads) or torch.get_num_threads(),
         "summary": summarise(model.flight_log, stopper.flight_end_s, stopper.first_full),
         "flight_end_s": stopper.flight_end_s,
         "flight_log": model.flight_log,

@@ -32,7 +32,8 @@ Per case (trial ``k``, horizon ``H``, threads ``T``), in a subprocess of its own
 
 Every record carries the commit (the tree must be clean unless ``--allow-dirty``), the machine, the load
 average and the CPU steal over the case (``/proc/stat``): compare speeds as ratios within one run. Run it
-alone (``DEVELOPERS.md``: CPU discipline); for 2 threads on a shared machine set ``OMP_WAIT_POLICY=PASSIVE``.
+alone (``DEVELOPERS.md``: CPU discipline). ``OMP_WAIT_POLICY`` is recorded: with ``PASSIVE`` two threads
+measured slower than one here (``docs/modules/pilco.md``, *Speed*).
 """
 
 from __future__ import annotations
@@ -73,6 +74,12 @@ def load_problem_state(checkpoints: Path, trial: int) -> Any:
         raise ValueError("trial must be >= 2: the problem of trial k needs the checkpoint of trial k - 1")
     before = PILCO.load(checkpoints / f"pilco_{trial - 1}_trials.zip")
     fitted = PILCO.load(checkpoints / f"pilco_{trial}_trials.zip")
+    # the GPs of checkpoint k were fitted on the data of checkpoint k - 1 for the first flight of a new
+    # policy; a re-flight (max_reruns > 0) would pair a problem that no optimisation saw
+    if fitted._fit_state["n_train"] != before.dataset_size or fitted.flight_log[-1]["rerun"] != 0:
+        raise ValueError(
+            f"checkpoints {trial - 1} and {trial} are not one optimisation apart (a re-flight, another run)"
+        )
     before.dynamics, before.reward_model = fitted.dynamics, fitted.reward_model
     before.set_logger(configure(None, [""]))
     return before
@@ -106,13 +113,17 @@ class TimedBlock:
         return self._timed(as_block(self.inner))
 
 
-def profile(problem: Any, policy: Any) -> dict[str, float]:
-    """One J + ∇J, its forward split into controller / dynamics / cost, and backward."""
+def profile(problem: Any, policy: Any, checkpoint: bool) -> dict[str, float]:
+    """One J + ∇J: its forward split into the controller's block, the cost's block and the rest, and backward.
+
+    ``dynamics_moment_matching`` is the rest of the forward pass: the dynamics GP's moment matching, and the
+    propagation around it (joint covariances, the first step's argument checks).
+    """
     timed_policy, timed_cost = TimedBlock(policy), TimedBlock(problem.cost)
     timed = dataclasses.replace(problem, cost=timed_cost.moments_fn())
     policy.zero_grad()
     start = time.perf_counter()
-    total = timed.trajectory(timed_policy).total
+    total = timed.trajectory(timed_policy, checkpoint=checkpoint).total
     forward = time.perf_counter() - start
     start = time.perf_counter()
     total.backward()
@@ -156,16 +167,17 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
 
     def value_and_grad() -> None:
         policy.zero_grad()
-        problem.trajectory(policy).total.backward()
+        problem.trajectory(policy, checkpoint=algo.checkpoint).total.backward()
 
-    value_and_grad()  # warm-up
+    value()  # warm-ups, as the kernel benchmark's case has them
+    value_and_grad()
     out: dict[str, Any] = {
         **{k: case[k] for k in ("trial", "H", "threads")},
         **problem_size(algo),
         "setup_s": setup_s,
         "J_s": median_time(value, case["repeats"]),
         "J_grad_s": median_time(value_and_grad, case["repeats"]),
-        "profile_s": profile(problem, policy),
+        "profile_s": profile(problem, policy, algo.checkpoint),
     }
     size = out["sparse_M"] or out["N"]
     kernel = moment_matching.run_case(
@@ -195,7 +207,9 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
 
 
 def optimise_with(algo: Any, horizon: int, settings: dict[str, Any]) -> dict[str, Any]:
-    """:func:`optimise` with PILCO settings changed for it (``n_threads`` as learn() applies it)."""
+    """:func:`optimise` with PILCO settings changed for it (``n_threads`` as learn() applies it), restored."""
+    import torch
+
     from sb3_pilco.common.numerics import torch_threads
 
     saved = {key: getattr(algo, key) for key in settings}
@@ -203,7 +217,8 @@ def optimise_with(algo: Any, horizon: int, settings: dict[str, Any]) -> dict[str
         for key, value in settings.items():
             setattr(algo, key, tuple(value) if isinstance(value, list) else value)
         with torch_threads(algo.n_threads):
-            return {"settings": settings, **optimise(algo, horizon)}
+            torch.manual_seed(0)  # a restart's perturbation draws from torch's generator: the same for all
+            return {"settings": settings, "torch_threads": torch.get_num_threads(), **optimise(algo, horizon)}
     finally:
         for key, value in saved.items():
             setattr(algo, key, value)

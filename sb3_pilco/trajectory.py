@@ -109,7 +109,8 @@ def rollout(
     Output: a :class:`Trajectory`. Arguments are validated once, in the first step; later steps skip
     the checks. The result is checked for NaN/inf once at the end.
 
-    :raises PILCONumericalError: the predicted moments or costs are not finite (names the first bad step).
+    :raises PILCONumericalError: the predicted moments or costs are not finite (names the first bad step),
+        also when a block inside a step gets NaN/inf from the blocks before it.
     """
     if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
         raise ValueError(f"horizon must be an int >= 1, got {horizon!r}")
@@ -129,12 +130,19 @@ def rollout(
         if t == 1 and isinstance(dynamics, GPPosterior) and dynamics.k_inv is not None:
             dense_w = dense_weight(dynamics.beta, dynamics.k_inv)
         args = (mean, cov, policy_block, dynamics, cost_block, angles, validate and t == 0, dense_w)
-        if use_checkpoint:
-            mean, cov, c_mean, c_var = torch_checkpoint(
-                _step, *args, use_reentrant=False, context_fn=_checkpoint_contexts
-            )
-        else:
-            mean, cov, c_mean, c_var = _step(*args)
+        try:
+            if use_checkpoint:
+                mean, cov, c_mean, c_var = torch_checkpoint(
+                    _step, *args, use_reentrant=False, context_fn=_checkpoint_contexts
+                )
+            else:
+                mean, cov, c_mean, c_var = _step(*args)
+        except val.NonFiniteInputError as err:
+            # μ_0, Σ_0 were checked above: a NaN/inf inside a step came from the blocks before it
+            raise PILCONumericalError(
+                f"rollout produced NaN or inf in step {t + 1} of {horizon} ({err}); the state distribution "
+                "diverged: check the dynamics GP hyperparameters, the policy scale and the horizon"
+            ) from err
         means.append(mean)
         covs.append(cov)
         cost_means.append(c_mean)

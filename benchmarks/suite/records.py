@@ -35,6 +35,8 @@ def machine_info() -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        # libgomp's wait policy changes what a second thread is worth (docs/modules/pilco.md, Speed)
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         # The load when the run started: other work on a shared machine slows every wall-clock number.
         "load_avg_1m": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
     }

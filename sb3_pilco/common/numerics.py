@@ -25,6 +25,7 @@ Defaults, and where the references put them (``spec/pilco_math.md`` §4 items 6-
 from __future__ import annotations
 
 import contextlib
+import numbers
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, fields, replace
@@ -137,11 +138,11 @@ def resolve_threads(n_threads: int | str | None) -> int | None:
     """
     if n_threads is None:
         return None
-    if n_threads == "auto":
+    if isinstance(n_threads, str) and n_threads == "auto":
         return max(1, min(AUTO_THREADS, torch.get_num_threads()))
-    if isinstance(n_threads, bool) or not isinstance(n_threads, int) or n_threads < 1:
-        raise ValueError(f"n_threads must be an int >= 1, 'auto' or None, got {n_threads!r}")
-    return n_threads
+    if isinstance(n_threads, numbers.Integral) and not isinstance(n_threads, bool) and int(n_threads) >= 1:
+        return int(n_threads)  # numpy integers too
+    raise ValueError(f"n_threads must be an int >= 1, 'auto' or None, got {n_threads!r}")
 
 
 @contextlib.contextmanager

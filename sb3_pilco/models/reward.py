@@ -228,7 +228,9 @@ class RewardModel(DynamicsGP):
     def cost_block(self) -> Callable[[torch.Tensor, torch.Tensor], Any]:
         """:meth:`cost_moments` with the posterior read once, now (one policy optimisation's cost block).
 
-        The block keeps the posterior of the current hyperparameters and data; form a new one after a refit.
+        The block maps ``mean (... x D)``, ``cov (... x D x D)`` to ``GaussianMoments`` with mean
+        ``(..., 1)``, cov ``(..., 1, 1)`` and cross ``(..., D, 1)``. It keeps the posterior of the current
+        hyperparameters and data: form a new one after a refit.
         """
         from sb3_pilco.moment_matching import gp_posterior_moments
 

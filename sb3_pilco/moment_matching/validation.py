@@ -6,7 +6,9 @@ per-step calls run under :func:`skip_validation`, so the hot loop pays nothing.
 
 * Wrong type or dtype: :class:`TypeError` naming the argument and the fix.
 * Wrong shape: :class:`ValueError` naming the argument and the expected shape.
-* NaN or inf in an input: :class:`ValueError` naming the argument.
+* NaN or inf in an input: :class:`NonFiniteInputError` (a :class:`ValueError`) naming the argument. The
+  rollout turns one raised inside its first step (where the blocks' inputs were computed by earlier blocks
+  from finite start moments) into a :class:`~sb3_pilco.common.warnings.PILCONumericalError`.
 * NaN or inf in an output: :class:`~sb3_pilco.common.warnings.PILCONumericalError`.
 
 The module is public so that blocks outside this package (the costs in :mod:`sb3_pilco.costs`, the rollout in
@@ -26,6 +28,7 @@ from sb3_pilco.common.numerics import DTYPE
 from sb3_pilco.common.warnings import PILCONumericalError
 
 __all__ = [
+    "NonFiniteInputError",
     "check_batch_compatible",
     "check_gaussian",
     "check_indices",
@@ -36,6 +39,11 @@ __all__ = [
     "skip_validation",
     "validation_enabled",
 ]
+
+
+class NonFiniteInputError(ValueError):
+    """An argument of a block holds NaN or inf (its message names the argument)."""
+
 
 _VALIDATE: contextvars.ContextVar[bool] = contextvars.ContextVar("sb3_pilco_validate", default=True)
 
@@ -91,7 +99,7 @@ def check_tensor(
     if not ok:
         raise ValueError(f"{name} must have shape {_fmt(want)}, got {tuple(value.shape)}")
     if finite and not bool(torch.isfinite(value).all()):
-        raise ValueError(f"{name} contains NaN or inf")
+        raise NonFiniteInputError(f"{name} contains NaN or inf")
     return value
 
 

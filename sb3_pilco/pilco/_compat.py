@@ -45,4 +45,4 @@ def upgrade_saved_state(algo: PILCO) -> None:
         if reward_targets is not None:
             algo._fit_state["reward_targets"] = np.asarray(reward_targets)
     state.setdefault("flight_log", [])
-    state.setdefault("_phase_seconds", {"model_fit_s": 0.0, "policy_opt_s": 0.0})
+    state.setdefault("_phase_seconds", {"model_fit_s": 0.0, "policy_opt_s": 0.0, "policy_opt_evals": 0.0})

@@ -109,6 +109,26 @@ def check_settings(s: Mapping[str, Any]) -> None:
         raise ValueError(f"start_var_floor must be > 0, got {s['start_var_floor']}")
 
 
+def check_stall(stall: Any) -> tuple[int, float] | None:
+    """``policy_opt_stall``: None, or ``(evals, rtol)``: an integer ``evals >= 1``, a finite ``rtol >= 0``.
+
+    :raises ValueError: naming the setting, for anything else.
+    """
+    if stall is None:
+        return None
+    message = (
+        f"policy_opt_stall must be None or (evals, rtol), an int >= 1 and a finite float >= 0, got {stall!r}"
+    )
+    if isinstance(stall, str | bytes) or not isinstance(stall, Sequence) or len(stall) != 2:
+        raise ValueError(message)
+    evals, rtol = stall
+    if isinstance(evals, bool) or not isinstance(evals, numbers.Integral) or int(evals) < 1:
+        raise ValueError(message)
+    if isinstance(rtol, bool) or not isinstance(rtol, numbers.Real) or not (0.0 <= float(rtol) < np.inf):
+        raise ValueError(message)
+    return int(evals), float(rtol)
+
+
 def check_finite(obs: np.ndarray, reward: float | None, where: str) -> None:
     """A ``ValueError`` if the env returned a NaN/inf observation or reward (``where`` says when)."""
     if not np.all(np.isfinite(obs)):

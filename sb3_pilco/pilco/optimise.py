@@ -44,7 +44,7 @@ class OptimisationResult:
     :param failed_evaluations: line-search points where J was not finite (backed off from).
     :param values: the objective at every finite evaluation, in order (``evaluations`` of them).
     :param seconds: wall-clock seconds of the whole optimisation.
-    :param stalled: the stall rule ended it (``stall_evals``), before the budget.
+    :param stalled: the stall rule ended it (``stall_evals``).
     """
 
     best_value: float

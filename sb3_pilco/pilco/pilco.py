@@ -31,7 +31,13 @@ from sb3_pilco.models.data import TransitionDataset
 from sb3_pilco.pilco import _loading, experience, planning
 from sb3_pilco.pilco import logging as pilco_logging
 from sb3_pilco.pilco._compat import upgrade_saved_state
-from sb3_pilco.pilco._validation import check_angle_indices, check_delta_indices, check_env, check_settings
+from sb3_pilco.pilco._validation import (
+    check_angle_indices,
+    check_delta_indices,
+    check_env,
+    check_settings,
+    check_stall,
+)
 from sb3_pilco.pilco.policies import LinearPolicy, MlpPolicy, PILCOPolicy, RBFPolicy
 from sb3_pilco.pilco.start_state import StartDistribution
 
@@ -189,14 +195,7 @@ class PILCO(BaseAlgorithm):
         self.policy_opt_iters = int(policy_opt_iters)
         self.policy_opt_max_evals = policy_opt_max_evals
         self.policy_restarts = int(policy_restarts)
-        if policy_opt_stall is not None:
-            evals, rtol = policy_opt_stall
-            if int(evals) < 1 or not float(rtol) >= 0.0:
-                raise ValueError(
-                    f"policy_opt_stall must be (evals >= 1, rtol >= 0) or None, got {policy_opt_stall}"
-                )
-            policy_opt_stall = (int(evals), float(rtol))
-        self.policy_opt_stall = policy_opt_stall
+        self.policy_opt_stall = check_stall(policy_opt_stall)
         self.sparse_threshold = sparse_threshold
         self.n_inducing = int(n_inducing)
         self.gp_kwargs = {"learn_inducing": False, **(gp_kwargs or {})}
@@ -225,7 +224,7 @@ class PILCO(BaseAlgorithm):
         self._fit_state: dict[str, Any] | None = None  # FitResult.state() of the last model fit
         self._policy_initialised = False
         self._start_checked = False
-        self._phase_seconds = {"model_fit_s": 0.0, "policy_opt_s": 0.0}
+        self._phase_seconds = {"model_fit_s": 0.0, "policy_opt_s": 0.0, "policy_opt_evals": 0.0}
         if _init_setup_model:
             self._setup_model()
 

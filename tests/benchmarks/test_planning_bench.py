@@ -68,3 +68,22 @@ def test_variants_alternate_and_restore_the_settings(run):
     assert stall["settings"] == variants["stall"]
     # every round starts from the same warm policy: the first J is the same
     assert {o["initial_J"] for v in record["variants"].values() for o in v} == {old["initial_J"]}
+
+
+def test_optimise_with_restores_the_settings(run):
+    folder, _ = run
+    algo = bench.load_problem_state(folder, 3)
+    before = (algo.policy_opt_stall, algo.n_threads)
+    out = bench.optimise_with(algo, 3, {"policy_opt_stall": [1, 10.0], "n_threads": 1})
+    assert out["stalled"] and out["torch_threads"] == 1
+    assert (algo.policy_opt_stall, algo.n_threads) == before
+
+
+def test_checkpoints_of_another_run_are_refused(run, tmp_path):
+    folder, _ = run
+    other = PILCO("LinearPolicy", pendulum(), **tiny_pilco(seed=1, n_initial_transitions=30))
+    other.learn(total_timesteps=80)
+    (tmp_path / "pilco_2_trials.zip").write_bytes((folder / "pilco_2_trials.zip").read_bytes())
+    other.save(tmp_path / "pilco_3_trials.zip")
+    with pytest.raises(ValueError, match="not one optimisation apart"):
+        bench.load_problem_state(tmp_path, 3)

@@ -7,7 +7,9 @@ import pytest
 import torch
 
 from sb3_pilco import PILCO
+from sb3_pilco.moment_matching import gp_posterior_moments
 from sb3_pilco.pilco import planning
+from sb3_pilco.pilco.optimise import minimise_lbfgs
 from tests.support.pilco_envs import pendulum, tiny_pilco
 
 pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
@@ -54,9 +56,13 @@ def test_reward_cost_block_equals_cost_moments(fitted):
     root = 0.1 * torch.randn(5, dim, dim, dtype=torch.float64, generator=gen)
     cov = root @ root.mT + 1e-3 * torch.eye(dim, dtype=torch.float64)
     block = fitted.reward_model.cost_block()(mean, cov)
-    direct = fitted.reward_model.cost_moments(mean, cov)
+    # the moments from a posterior computed afresh (not the cache that the block read); the two posteriors
+    # come from separate Cholesky factorisations, and the variance E[c²] − E[c]² loses digits to cancellation
+    fresh = gp_posterior_moments(mean, cov, fitted.reward_model.posterior(requires_grad=True))
     for name in ("mean", "cov", "cross"):
-        torch.testing.assert_close(getattr(block, name), getattr(direct, name), rtol=0, atol=0)
+        torch.testing.assert_close(getattr(block, name), getattr(fresh, name).detach(), rtol=1e-7, atol=1e-10)
+    shifted = gp_posterior_moments(mean + 0.1, cov, fitted.reward_model.posterior())
+    assert not torch.allclose(block.mean, shifted.mean, rtol=1e-7, atol=1e-10)  # the tolerance can fail
 
 
 def test_optimise_policy_lowers_j_and_reports_every_evaluation(fitted):
@@ -84,19 +90,53 @@ def test_flight_log_counts_the_evaluations(fitted):
     )
 
 
-def test_policy_opt_stall_reaches_the_optimiser(fitted):
-    """``policy_opt_stall=(2, 1.0)``: any gain under |J| over 2 evaluations ends it at the third."""
+def test_optimise_policy_is_the_plain_optimisation_of_the_rollout(fitted):
+    """The problem formed once gives the J, at every evaluation, of a rollout formed afresh each time."""
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
     try:
+        perturbed(fitted, 0.5, seed=3)
+        start = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+        result = planning.optimise_policy(fitted, 4)
+        fitted.policy.load_state_dict(start)
+        fitted.policy.set_training_mode(True)
+        plain = minimise_lbfgs(
+            lambda: planning.predict_trajectory(fitted, 4).total,
+            fitted.policy,
+            lr=float(fitted.lr_schedule(fitted._current_progress_remaining)),
+            max_iter=fitted.policy_opt_iters,
+            max_evals=fitted.policy_opt_max_evals,
+            max_restarts=fitted.policy_restarts,
+        )
+    finally:
+        fitted.policy.set_training_mode(False)
+        fitted.policy.load_state_dict(saved)
+    assert result.values == plain.values  # exactly
+
+
+def test_policy_opt_stall_ends_the_optimisation_at_its_best_point(fitted):
+    """With a budget of 25, ``(2, 1.0)`` (any gain under |J| over 2 evaluations) ends it at the third."""
+    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    iters = fitted.policy_opt_iters
+    try:
+        fitted.policy_opt_iters = 20
+        perturbed(fitted, 0.5, seed=4)
+        full = planning.optimise_policy(fitted, 4)
+        fitted.policy.load_state_dict(saved)
+        perturbed(fitted, 0.5, seed=4)
         fitted.policy_opt_stall = (2, 1.0)
         result = planning.optimise_policy(fitted, 4)
+        end_j = planning.predict_trajectory(fitted, 4).total.item()
     finally:
-        fitted.policy_opt_stall = None
+        fitted.policy_opt_stall, fitted.policy_opt_iters = None, iters
         fitted.policy.load_state_dict(saved)
+    assert full.evaluations > 3 and not full.stalled  # without the rule it goes on
     assert result.stalled and result.evaluations == 3
+    assert end_j == pytest.approx(result.best_value, rel=1e-12)  # left at the best point, not the last
 
 
-@pytest.mark.parametrize("stall", [(0, 1e-3), (5, -1.0), (5, float("nan"))])
+@pytest.mark.parametrize(
+    "stall", [(0, 1e-3), (5, -1.0), (5, float("nan")), (5, float("inf")), (2.5, 1e-3), (5,), "5,1e-3", 5]
+)
 def test_policy_opt_stall_rejects_bad_settings(stall):
     with pytest.raises(ValueError, match="policy_opt_stall"):
         PILCO("LinearPolicy", pendulum(), policy_opt_stall=stall, **tiny_pilco())

@@ -159,3 +159,20 @@ def test_divergence_raises_instead_of_nan():
 
     with pytest.raises(PILCONumericalError, match="rollout produced NaN"):
         rollout(mean0, cov0, policy=policy, dynamics=post, cost=exploding_cost, horizon=3)
+
+
+def test_nan_from_a_block_in_the_first_step_is_numerical():
+    """Finite start moments, a policy block that returns NaN: the dynamics GP's input check in step 1 sees
+    NaN made by the rollout itself, a numerical failure (the optimiser backs off from it), not bad input."""
+    post, policy, cost, mean0, cov0 = _problem(7)
+    block = policy.moments_fn()
+
+    def nan_policy(mean, cov):
+        out = block(mean, cov)
+        return type(out)(out.mean * float("nan"), out.cov, out.cross)
+
+    with pytest.raises(PILCONumericalError, match=r"step 1 of 3 \(mean contains NaN or inf\)"):
+        rollout(mean0, cov0, policy=nan_policy, dynamics=post, cost=cost, horizon=3)
+    with pytest.raises(ValueError, match="mean contains NaN") as bad_input:  # the user's own NaN stays input
+        rollout(mean0 * float("nan"), cov0, policy=nan_policy, dynamics=post, cost=cost, horizon=3)
+    assert not isinstance(bad_input.value, PILCONumericalError)
