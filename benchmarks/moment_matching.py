@@ -13,7 +13,8 @@ The dynamics GP is synthetic but realistic: inputs ~ 0.5 N(0, 1), lengthscales ~
 K + σ²I. A sparse case (``--sparse M``, default 200; 0 turns it off; only for N > M) uses a FITC-shaped
 posterior with M inducing inputs built the same way (the moment matching only sees the M points).
 
-Each case runs in its own subprocess (so its peak RSS is clean) with ``torch.set_num_threads(T)`` and
+Each case runs in its own subprocess (so its peak RSS is clean) with T threads as ``learn()`` sets them
+(the fused kernel on T workers, torch on one: ``numerics.learning_threads``) and
 ``OMP_NUM_THREADS = MKL_NUM_THREADS = T``. ``J_s`` is one rollout under ``torch.no_grad()``; ``J_grad_s`` one
 rollout with autograd plus ``backward()`` (``checkpoint=False``: the fused second-moment kernel stores
 only O(E² (N + F²)) per step, so checkpointing would cost time without a memory need). Both are medians
@@ -107,12 +108,22 @@ def build_problem(n_points: int, seed: int = 0):
 
 
 def run_case(case: dict) -> dict:
-    """Time one case in this process (called in the subprocess)."""
+    """Time one case in this process, with its threads as ``learn()`` sets them (called in the subprocess).
+
+    ``threads`` T: the fused kernel on T workers, torch itself on one thread
+    (:func:`sb3_pilco.common.numerics.learning_threads`).
+    """
+    from sb3_pilco.common.numerics import learning_threads
+
+    with learning_threads(case["threads"]):
+        return _run_case(case)
+
+
+def _run_case(case: dict) -> dict:
     import torch
 
     from sb3_pilco.trajectory import rollout
 
-    torch.set_num_threads(case["threads"])
     n_model = case["sparse_M"] or case["N"]
     posterior, policy, cost, mean0, cov0 = build_problem(n_model)
     horizon = case["H"]

@@ -146,13 +146,23 @@ def median_time(fn: Any, repeats: int) -> float:
 
 
 def run_case(case: dict[str, Any]) -> dict[str, Any]:
-    """Time one case in this process (the subprocess)."""
+    """Time one case in this process (the subprocess), with ``threads`` T as ``learn()`` sets them.
+
+    The fused kernel on T workers, torch itself on one thread
+    (:func:`sb3_pilco.common.numerics.learning_threads`); the variants set their own ``n_threads``.
+    """
+    from sb3_pilco.common.numerics import learning_threads
+
+    with learning_threads(case["threads"]):
+        return _run_case(case)
+
+
+def _run_case(case: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     from benchmarks import moment_matching
     from sb3_pilco.pilco import planning
 
-    torch.set_num_threads(case["threads"])
     algo = load_problem_state(Path(case["checkpoints"]), case["trial"])
     horizon = case["H"]
     load_before, cpu_before = os.getloadavg()[0], cpu_times()
@@ -210,15 +220,20 @@ def optimise_with(algo: Any, horizon: int, settings: dict[str, Any]) -> dict[str
     """:func:`optimise` with PILCO settings changed for it (``n_threads`` as learn() applies it), restored."""
     import torch
 
-    from sb3_pilco.common.numerics import torch_threads
+    from sb3_pilco.common.numerics import get_kernel_workers, learning_threads
 
     saved = {key: getattr(algo, key) for key in settings}
     try:
         for key, value in settings.items():
             setattr(algo, key, tuple(value) if isinstance(value, list) else value)
-        with torch_threads(algo.n_threads):
+        with learning_threads(algo.n_threads):
             torch.manual_seed(0)  # a restart's perturbation draws from torch's generator: the same for all
-            return {"settings": settings, "torch_threads": torch.get_num_threads(), **optimise(algo, horizon)}
+            return {
+                "settings": settings,
+                "torch_threads": torch.get_num_threads(),
+                "kernel_workers": get_kernel_workers(),
+                **optimise(algo, horizon),
+            }
     finally:
         for key, value in saved.items():
             setattr(algo, key, value)

@@ -25,6 +25,7 @@ Defaults, and where the references put them (``spec/pilco_math.md`` §4 items 6-
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import numbers
 import warnings
 from collections.abc import Iterator
@@ -123,13 +124,42 @@ def safe_cholesky(matrix: torch.Tensor, *, what: str = "matrix") -> torch.Tensor
     )
 
 
-#: Threads of ``n_threads="auto"``: two measured faster than one on the loop's objective on a 2-core VM
-#: (``benchmarks/results/planning/threads_*.json``); more were not measured.
+#: Kernel workers of ``n_threads="auto"``: two measured faster than one on the loop's objective on a 2-core VM
+#: (``benchmarks/results/planning/``); more were not measured.
 AUTO_THREADS = 2
+
+_KERNEL_WORKERS: contextvars.ContextVar[int | None] = contextvars.ContextVar(
+    "sb3_pilco_kernel_workers", default=None
+)
+
+
+def get_kernel_workers() -> int:
+    """Threads that share the output pairs of the fused second-moment kernel.
+
+    :func:`kernel_workers` if set, else torch's intra-op threads
+    (:mod:`sb3_pilco.moment_matching.second_moments`).
+    """
+    value = _KERNEL_WORKERS.get()
+    return value if value is not None else max(1, torch.get_num_threads())
+
+
+@contextlib.contextmanager
+def kernel_workers(n: int) -> Iterator[None]:
+    """Temporarily set how many threads share the pairs of the fused second-moment kernel.
+
+    :raises ValueError: for ``n < 1``.
+    """
+    if n < 1:
+        raise ValueError(f"kernel workers must be >= 1, got {n}")
+    token = _KERNEL_WORKERS.set(int(n))
+    try:
+        yield
+    finally:
+        _KERNEL_WORKERS.reset(token)
 
 
 def resolve_threads(n_threads: int | str | None) -> int | None:
-    """The torch thread count of a ``n_threads`` setting (None: leave torch's).
+    """The thread count of a ``n_threads`` setting (None: leave torch's).
 
     An int ≥ 1 as it is; ``"auto"``: ``min(2, torch.get_num_threads())``, so ``OMP_NUM_THREADS=1`` or a 1-core
     machine gives 1.
@@ -146,13 +176,22 @@ def resolve_threads(n_threads: int | str | None) -> int | None:
 
 
 @contextlib.contextmanager
-def torch_threads(n_threads: int | str | None) -> Iterator[None]:
-    """Run the block with the threads of :func:`resolve_threads`, then restore the old count."""
-    previous = torch.get_num_threads()
-    threads = resolve_threads(n_threads)
-    if threads is not None:
-        torch.set_num_threads(threads)
-    try:
+def learning_threads(n_threads: int | str | None) -> Iterator[None]:
+    """Torch on one thread and the fused kernel on :func:`resolve_threads` workers; then restore both.
+
+    Only the fused second-moment kernel, most of a learning run's time, is spread over threads, and it
+    computes the same numbers with any number of workers: so what is learned does not depend on
+    ``n_threads``. Torch's own threads split the many small GEMMs and reductions of a rollout poorly
+    (``docs/modules/pilco.md``, *Speed*). ``None`` leaves torch's threads, and the kernel takes as many.
+    """
+    workers = resolve_threads(n_threads)
+    if workers is None:
         yield
+        return
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with kernel_workers(workers):
+            yield
     finally:
         torch.set_num_threads(previous)

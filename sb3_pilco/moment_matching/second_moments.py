@@ -40,14 +40,18 @@ Double backward is not supported (``once_differentiable``).
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import contextvars
 import math
-from collections.abc import Iterator, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import torch
 from torch.autograd.function import once_differentiable
+
+from sb3_pilco.common.numerics import get_kernel_workers
 
 #: Entries of Q computed per block (2**17 float64 = 1 MiB: the block, its exponent factors and the
 #: Jacobian rows stay in a 2 MiB L2 cache; 2**16-2**18 measured within noise of each other at N = 300-1000).
@@ -61,13 +65,16 @@ _SKIP_JACOBIANS: contextvars.ContextVar[bool] = contextvars.ContextVar(
 )
 
 
-def _block_budget() -> int:
-    """Entries of Q per block: :func:`block_elements` if set, else the default times the intra-op threads.
+def _block_budget(workers: int) -> int:
+    """Entries of Q per block: :func:`block_elements` if set, else the default per thread that shares a block.
 
-    Every core has its own L2, and fewer, larger blocks mean fewer parallel regions.
+    With several kernel workers each computes its blocks alone; with one, torch's intra-op threads share
+    each block (every core has its own L2, and fewer, larger blocks mean fewer parallel regions).
     """
     value = _BLOCK_ELEMENTS.get()
-    return value if value is not None else DEFAULT_BLOCK_ELEMENTS * max(1, torch.get_num_threads())
+    if value is not None:
+        return value
+    return DEFAULT_BLOCK_ELEMENTS * (1 if workers > 1 else max(1, torch.get_num_threads()))
 
 
 @contextlib.contextmanager
@@ -97,6 +104,84 @@ def jacobians_skipped() -> Iterator[None]:
         _SKIP_JACOBIANS.reset(token)
 
 
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+_LOCAL = threading.local()
+
+
+def _pool(n: int) -> concurrent.futures.ThreadPoolExecutor:
+    """A process-wide pool of at least ``n`` helper threads (kept between calls: starting threads costs)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers < n:
+            if _POOL is not None:
+                _POOL.shutdown(wait=False)
+            _POOL = concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="sb3_pilco_kernel")
+        return _POOL
+
+
+def _workspace(n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """The calling thread's scratch buffer of at least ``n`` entries (fresh large ones cost page faults)."""
+    buf = getattr(_LOCAL, "workspace", None)
+    if buf is None or buf.numel() < n or buf.dtype != dtype or buf.device != device:
+        buf = torch.empty(n, dtype=dtype, device=device)
+        _LOCAL.workspace = buf
+    return buf
+
+
+def _run_tasks(
+    run: Callable[[int, int, torch.Tensor | None], None],
+    tasks: list[tuple[int, int]],
+    block_max: int,
+    dtype: torch.dtype,
+    device: torch.device,
+    *,
+    workers: int,
+    keep_q: bool,
+) -> None:
+    """Run ``run(b, group, workspace)`` for every task, on ``workers`` threads of one intra-op thread each.
+
+    The tasks write disjoint slices of the outputs, and each computes exactly what it computes alone, so
+    the result does not depend on ``workers``. Torch's own threading splits the small per-pair GEMMs and
+    reductions of this kernel poorly (two threads took 0.76 of one thread's time on the loop's objective,
+    ``docs/modules/pilco.md``, *Speed*); whole pair groups per thread do not synchronise until the end.
+    With ``keep_q`` the Q blocks are kept in order, so the tasks run in turn.
+    """
+    if keep_q:
+        for b, group in tasks:
+            run(b, group, None)
+        return
+    workers = min(workers, len(tasks))
+    if workers <= 1 or device.type != "cpu":
+        workspace = _workspace(block_max, dtype, device)
+        for b, group in tasks:
+            run(b, group, workspace)
+        return
+    pending = iter(tasks)
+    lock = threading.Lock()
+
+    def drain() -> None:
+        workspace = _workspace(block_max, dtype, device)
+        with torch.no_grad():
+            while True:
+                with lock:
+                    task = next(pending, None)
+                if task is None:
+                    return
+                run(task[0], task[1], workspace)
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # each worker computes its groups alone
+    try:
+        pool = _pool(workers - 1)
+        futures = [pool.submit(drain) for _ in range(workers - 1)]
+        drain()
+        for future in futures:
+            future.result()
+    finally:
+        torch.set_num_threads(threads)
+
+
 def _plan(first: int, stop: int, n_rows: int, budget: int) -> list[tuple[int, int, list[tuple[int, int]]]]:
     """Pair groups ``(p0, p1, row_blocks)`` over pairs ``first..stop-1``; blocks of ≈ ``budget`` entries."""
     per_pair = n_rows * n_rows
@@ -113,9 +198,15 @@ def _plan(first: int, stop: int, n_rows: int, budget: int) -> list[tuple[int, in
 OUTER_GROUP_ELEMENTS = 1 << 16
 
 
-def _outer_groups(n_dense: int, n_pairs: int, n_rows: int, n_in: int) -> list[tuple[int, int]]:
-    """Contiguous pair ranges ``(q0, q1)``, never mixing diagonal (``< n_dense``) and off-diagonal pairs."""
+def _outer_groups(
+    n_dense: int, n_pairs: int, n_rows: int, n_in: int, min_groups: int = 1
+) -> list[tuple[int, int]]:
+    """Contiguous pair ranges ``(q0, q1)``, never mixing diagonal (``< n_dense``) and off-diagonal pairs.
+
+    At least about ``min_groups`` of them (work for several kernel workers), as far as the pairs allow.
+    """
     step = max(1, OUTER_GROUP_ELEMENTS // (n_rows * (n_in + 2)))
+    step = max(1, min(step, -(-n_pairs // min_groups)))
     groups = [(q0, min(n_dense, q0 + step)) for q0 in range(0, n_dense, step)]
     return groups + [(q0, min(n_pairs, q0 + step)) for q0 in range(n_dense, n_pairs, step)]
 
@@ -167,16 +258,16 @@ class _PairMoments(torch.autograd.Function):
         dense_blocks: list[tuple[int, int, int, int, int]] = []  # (b, p0, p1, r0, r1) of each kept Q block
         pa_all = torch.tensor(first, device=device)
         pb_all = torch.tensor(second, device=device)
-        budget = _block_budget()
-        outer = _outer_groups(n_dense, n_pairs, n_rows, n_in)
+        workers = 1 if want_q else get_kernel_workers()
+        budget = _block_budget(workers)
+        outer = _outer_groups(n_dense, n_pairs, n_rows, n_in, min_groups=4 * workers if workers > 1 else 1)
         plans = [_plan(q0, q1, n_rows, budget) for q0, q1 in outer]
         # One workspace for the Q blocks: a fresh large allocation per block costs page faults.
         block_max = max(
             (p1 - p0) * (r1 - r0) * n_rows for plan in plans for p0, p1, rows in plan for r0, r1 in rows
         )
-        workspace = None if want_q else torch.empty(block_max, dtype=dtype, device=device)
 
-        for b in range(n_batch):
+        def batch_bases(b: int) -> tuple[Any, ...]:
             # 1. ζ_a = Λ_a⁻¹ (x_i − μ) per output (E x N x F).
             zeta = _pick(inv_sq_ls, b)[:, None, :] * (_pick(inputs, b) - mean[b])
             beta_b = _pick(beta, b)
@@ -186,104 +277,112 @@ class _PairMoments(torch.autograd.Function):
             base_beta = torch.cat([zeta, ones_e], -1) * beta_b[..., None] if compute else None
             dense_w = None if dense is None else _pick(dense, b)
             ils = _pick(inv_sq_ls, b)
-            for (q0, q1), plan in zip(outer, plans, strict=True):
-                # Outer groups of pairs sized so that their N x (F + 2) factors stay in cache.
-                is_dense = q0 < n_dense
-                pa, pb = pa_all[q0:q1], pb_all[q0:q1]
-                # 2. Exponent factors [ζ_a T, u, 1] and [ζ_b, 1, w] (gp0.m step 3, GEMM form of util/maha.m).
-                rhs = base_r[pb]  # [ζ_b, 1, w] once w is written
-                za, zb = zeta[pa], rhs[..., :n_in]  # G x N x F
-                tm = t_mat[b, q0:q1]  # G x F x F
-                za_t = za @ tm
-                u = log_k[b, pa] + 0.5 * (za_t * za).sum(-1) + offset[b, q0:q1, None]
-                rhs[..., n_in + 1] = log_k[b, pb] + 0.5 * ((zb @ tm.transpose(-1, -2)) * zb).sum(-1)
-                ones = torch.ones_like(u)[..., None]
-                lhs = torch.cat([za_t, u[..., None], ones], -1)
-                ba, bb = beta_b[pa], beta_b[pb]  # G x N
-                if compute:
-                    # right GEMM factor: [ζ_b, 1] (a = b, times P) or [β_b ζ_b, β_b] (a < b, times Q)
-                    assert base_beta is not None
-                    right = rhs[..., : n_in + 1] if is_dense else base_beta[pb]
-                    prod = torch.empty_like(
-                        right
-                    )  # rows: [P ζ_b, P 1] (a = b) or [Q(β_b ζ_b), Q β_b] (a < b)
-                    col = torch.zeros_like(u)  # β_aᵀ Q (a < b)
-                    per_pair_point = per_point and not is_dense
-                    h_acc = torch.zeros_like(right) if per_pair_point else None  # [Qᵀ(β_a ζ_a), Qᵀ β_a]
-                    left = torch.cat([za, ones], -1) * ba[..., None] if per_pair_point else None
-                for p0, p1, row_blocks in plan:
-                    g0, g1 = p0 - q0, p1 - q0  # indices inside the outer group
-                    for r0, r1 in row_blocks:
-                        # 3. Q block: one GEMM, exponentiated in place.
-                        shape = (g1 - g0, r1 - r0, n_rows)
-                        q = (
-                            torch.empty(shape, dtype=dtype, device=device)
-                            if workspace is None
-                            else workspace[: math.prod(shape)].view(shape)
-                        )
-                        torch.bmm(lhs[g0:g1, r0:r1], rhs[g0:g1].transpose(1, 2), out=q)
-                        q.exp_()
-                        if is_dense:
-                            assert dense_w is not None
-                            if want_q:
-                                q_blocks.append(q if compute else torch.empty_like(q))
-                                dense_blocks.append((b, p0, p1, r0, r1))
-                            # 4a. a = b: P = Q ⊙ W, W = β βᵀ − K̃⁻¹; value Σ P (cross moment minus trace term).
-                            block_w = dense_w[p0:p1, r0:r1]
-                            weighted = q * block_w if want_q else q.mul_(block_w)
-                            if compute:
-                                torch.bmm(weighted, right[g0:g1], out=prod[g0:g1, r0:r1])
-                            else:
-                                out[b, p0:p1] += weighted.sum((-1, -2))
-                            continue
-                        # 4b. a < b: value β_aᵀ Q β_b, and P = diag(β_a) Q diag(β_b) enters through β.
-                        if not compute:
-                            q_b = torch.bmm(q, bb[g0:g1, :, None])[..., 0]
-                            out[b, p0:p1] += (q_b * ba[g0:g1, r0:r1]).sum(-1)
-                            continue
-                        torch.bmm(q, right[g0:g1], out=prod[g0:g1, r0:r1])
-                        if h_acc is not None:
-                            h_acc[g0:g1].baddbmm_(q.transpose(1, 2), left[g0:g1, r0:r1])  # type: ignore[index]
+            return zeta, beta_b, base_r, base_beta, dense_w, ils
+
+        bases = [batch_bases(b) for b in range(n_batch)]
+
+        def run_group(b: int, group: int, workspace: torch.Tensor | None) -> None:
+            """Pairs ``outer[group]`` of batch element ``b``: writes only their slices of the outputs."""
+            zeta, beta_b, base_r, base_beta, dense_w, ils = bases[b]
+            (q0, q1), plan = outer[group], plans[group]
+            # Outer groups of pairs sized so that their N x (F + 2) factors stay in cache.
+            is_dense = q0 < n_dense
+            pa, pb = pa_all[q0:q1], pb_all[q0:q1]
+            # 2. Exponent factors [ζ_a T, u, 1] and [ζ_b, 1, w] (gp0.m step 3, GEMM form of util/maha.m).
+            rhs = base_r[pb]  # [ζ_b, 1, w] once w is written
+            za, zb = zeta[pa], rhs[..., :n_in]  # G x N x F
+            tm = t_mat[b, q0:q1]  # G x F x F
+            za_t = za @ tm
+            u = log_k[b, pa] + 0.5 * (za_t * za).sum(-1) + offset[b, q0:q1, None]
+            rhs[..., n_in + 1] = log_k[b, pb] + 0.5 * ((zb @ tm.transpose(-1, -2)) * zb).sum(-1)
+            ones = torch.ones_like(u)[..., None]
+            lhs = torch.cat([za_t, u[..., None], ones], -1)
+            ba, bb = beta_b[pa], beta_b[pb]  # G x N
+            if compute:
+                # right GEMM factor: [ζ_b, 1] (a = b, times P) or [β_b ζ_b, β_b] (a < b, times Q)
+                assert base_beta is not None
+                right = rhs[..., : n_in + 1] if is_dense else base_beta[pb]
+                prod = torch.empty_like(right)  # rows: [P ζ_b, P 1] (a = b) or [Q(β_b ζ_b), Q β_b] (a < b)
+                col = torch.zeros_like(u)  # β_aᵀ Q (a < b)
+                per_pair_point = per_point and not is_dense
+                h_acc = torch.zeros_like(right) if per_pair_point else None  # [Qᵀ(β_a ζ_a), Qᵀ β_a]
+                left = torch.cat([za, ones], -1) * ba[..., None] if per_pair_point else None
+            for p0, p1, row_blocks in plan:
+                g0, g1 = p0 - q0, p1 - q0  # indices inside the outer group
+                for r0, r1 in row_blocks:
+                    # 3. Q block: one GEMM, exponentiated in place.
+                    shape = (g1 - g0, r1 - r0, n_rows)
+                    q = (
+                        torch.empty(shape, dtype=dtype, device=device)
+                        if workspace is None
+                        else workspace[: math.prod(shape)].view(shape)
+                    )
+                    torch.bmm(lhs[g0:g1, r0:r1], rhs[g0:g1].transpose(1, 2), out=q)
+                    q.exp_()
+                    if is_dense:
+                        assert dense_w is not None
+                        if want_q:
+                            q_blocks.append(q if compute else torch.empty_like(q))
+                            dense_blocks.append((b, p0, p1, r0, r1))
+                        # 4a. a = b: P = Q ⊙ W, W = β βᵀ − K̃⁻¹; value Σ P (cross moment minus trace term).
+                        block_w = dense_w[p0:p1, r0:r1]
+                        weighted = q * block_w if want_q else q.mul_(block_w)
+                        if compute:
+                            torch.bmm(weighted, right[g0:g1], out=prod[g0:g1, r0:r1])
                         else:
-                            col[g0:g1] += torch.bmm(ba[g0:g1, None, r0:r1], q)[:, 0]
-                if not compute:
-                    continue
-                # 5. Reductions of the group into the Jacobians of the module docstring.
-                g_mat = prod[..., :n_in]  # P ζ_b
-                r_vec = prod[..., n_in]  # P 1
-                if is_dense:
-                    c_vec = r_vec  # Pᵀ 1 = P 1 (P symmetric)
-                else:
-                    if want_beta:
-                        assert d_beta is not None
-                        d_beta[b, q0:q1, 0] = r_vec  # Q β_b
-                        d_beta[b, q0:q1, 1] = col if h_acc is None else h_acc[..., n_in]  # Qᵀ β_a
-                    g_mat = g_mat * ba[..., None]
-                    r_vec = r_vec * ba
-                    c_vec = (col if h_acc is None else h_acc[..., n_in]) * bb
-                out[b, q0:q1] = r_vec.sum(-1)
-                rows_sum[b, q0:q1] = r_vec
-                cols_sum[b, q0:q1] = c_vec
-                za_tr, zb_tr = za.transpose(1, 2), zb.transpose(1, 2)
-                za_r = za_tr @ r_vec[..., None]  # ζ_aᵀ r, G x F x 1
-                zb_c = zb_tr @ c_vec[..., None]  # ζ_bᵀ c
-                d_t[b, q0:q1] = za_tr @ (g_mat + (0.5 * r_vec)[..., None] * za) + zb_tr @ (
-                    (0.5 * c_vec)[..., None] * zb
-                )
-                t_sym = 0.5 * (tm + tm.transpose(-1, -2))
-                d_mean[b, q0:q1] = -(
-                    ils[pa] * (t_sym @ za_r + tm @ zb_c)[..., 0]
-                    + ils[pb] * (t_sym @ zb_c + tm.transpose(-1, -2) @ za_r)[..., 0]
-                )
-                if want_beta and is_dense:
+                            out[b, p0:p1] += weighted.sum((-1, -2))
+                        continue
+                    # 4b. a < b: value β_aᵀ Q β_b, and P = diag(β_a) Q diag(β_b) enters through β.
+                    if not compute:
+                        q_b = torch.bmm(q, bb[g0:g1, :, None])[..., 0]
+                        out[b, p0:p1] += (q_b * ba[g0:g1, r0:r1]).sum(-1)
+                        continue
+                    torch.bmm(q, right[g0:g1], out=prod[g0:g1, r0:r1])
+                    if h_acc is not None:
+                        h_acc[g0:g1].baddbmm_(q.transpose(1, 2), left[g0:g1, r0:r1])  # type: ignore[index]
+                    else:
+                        col[g0:g1] += torch.bmm(ba[g0:g1, None, r0:r1], q)[:, 0]
+            if not compute:
+                return
+            # 5. Reductions of the group into the Jacobians of the module docstring.
+            g_mat = prod[..., :n_in]  # P ζ_b
+            r_vec = prod[..., n_in]  # P 1
+            if is_dense:
+                c_vec = r_vec  # Pᵀ 1 = P 1 (P symmetric)
+            else:
+                if want_beta:
                     assert d_beta is not None
-                    d_beta[b, q0:q1] = 0.0  # β of the diagonal pairs enters through W (autograd outside)
-                if per_point:
-                    assert d_zeta is not None
-                    # P symmetric and ζ_a = ζ_b for a = b, so Pᵀ ζ_a = P ζ_b there.
-                    h_mat = g_mat if h_acc is None else h_acc[..., :n_in] * bb[..., None]
-                    d_zeta[b, q0:q1, 0] = r_vec[..., None] * (za @ t_sym) + g_mat @ tm.transpose(-1, -2)
-                    d_zeta[b, q0:q1, 1] = c_vec[..., None] * (zb @ t_sym) + h_mat @ tm
+                    d_beta[b, q0:q1, 0] = r_vec  # Q β_b
+                    d_beta[b, q0:q1, 1] = col if h_acc is None else h_acc[..., n_in]  # Qᵀ β_a
+                g_mat = g_mat * ba[..., None]
+                r_vec = r_vec * ba
+                c_vec = (col if h_acc is None else h_acc[..., n_in]) * bb
+            out[b, q0:q1] = r_vec.sum(-1)
+            rows_sum[b, q0:q1] = r_vec
+            cols_sum[b, q0:q1] = c_vec
+            za_tr, zb_tr = za.transpose(1, 2), zb.transpose(1, 2)
+            za_r = za_tr @ r_vec[..., None]  # ζ_aᵀ r, G x F x 1
+            zb_c = zb_tr @ c_vec[..., None]  # ζ_bᵀ c
+            d_t[b, q0:q1] = za_tr @ (g_mat + (0.5 * r_vec)[..., None] * za) + zb_tr @ (
+                (0.5 * c_vec)[..., None] * zb
+            )
+            t_sym = 0.5 * (tm + tm.transpose(-1, -2))
+            d_mean[b, q0:q1] = -(
+                ils[pa] * (t_sym @ za_r + tm @ zb_c)[..., 0]
+                + ils[pb] * (t_sym @ zb_c + tm.transpose(-1, -2) @ za_r)[..., 0]
+            )
+            if want_beta and is_dense:
+                assert d_beta is not None
+                d_beta[b, q0:q1] = 0.0  # β of the diagonal pairs enters through W (autograd outside)
+            if per_point:
+                assert d_zeta is not None
+                # P symmetric and ζ_a = ζ_b for a = b, so Pᵀ ζ_a = P ζ_b there.
+                h_mat = g_mat if h_acc is None else h_acc[..., :n_in] * bb[..., None]
+                d_zeta[b, q0:q1, 0] = r_vec[..., None] * (za @ t_sym) + g_mat @ tm.transpose(-1, -2)
+                d_zeta[b, q0:q1, 1] = c_vec[..., None] * (zb @ t_sym) + h_mat @ tm
+
+        tasks = [(b, group) for b in range(n_batch) for group in range(len(outer))]
+        _run_tasks(run_group, tasks, block_max, dtype, device, workers=workers, keep_q=want_q)
 
         ctx.meta = (
             n_batch,

@@ -26,7 +26,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pilco.common.files import atomic_save
-from sb3_pilco.common.numerics import DTYPE, resolve_threads, torch_threads
+from sb3_pilco.common.numerics import DTYPE, learning_threads, resolve_threads
 from sb3_pilco.models.data import TransitionDataset
 from sb3_pilco.pilco import _loading, experience, planning
 from sb3_pilco.pilco import logging as pilco_logging
@@ -99,9 +99,10 @@ class PILCO(BaseAlgorithm):
     :param start_var_floor: variance added to the estimated start covariance (pmediano ``Σ0 = 1e-4·I``).
     :param angle_indices: observation entries that are angles (sin/cos-augmented); ``None`` reads them from
         the env's ``observation_layout`` when it has one.
-    :param n_threads: torch threads while learning (restored afterwards): an int, ``"auto"`` (default:
-        ``min(2, torch.get_num_threads())``, so ``OMP_NUM_THREADS`` caps it), or None (leave torch's setting).
-        Run side-by-side jobs with ``n_threads=1``; see the docs (*Speed*) on ``OMP_WAIT_POLICY``.
+    :param n_threads: threads of the fused moment-matching kernel while learning, torch itself on one
+        thread (restored afterwards), so that what is learned does not depend on it: an int, ``"auto"``
+        (default: ``min(2, torch.get_num_threads())``, so ``OMP_NUM_THREADS`` caps it), or None (leave
+        torch's setting, the kernel takes as many). Run side-by-side jobs with ``n_threads=1``.
     :param log_figures: log the cost and NLPD figures (TensorBoard only).
     :param checkpoint: gradient checkpointing per predicted step (less memory, about twice the time).
     :param policy_kwargs: extra arguments of the policy (:class:`~sb3_pilco.pilco.policies.PILCOPolicy`).
@@ -352,7 +353,7 @@ class PILCO(BaseAlgorithm):
         )
         callback.on_training_start(locals(), globals())
         n_iterations = 0
-        with torch_threads(self.n_threads):
+        with learning_threads(self.n_threads):
             while self.num_timesteps < total_timesteps:
                 keep_going = self._do_one_iteration(callback)
                 self._update_current_progress_remaining(self.num_timesteps, total_timesteps)

@@ -12,8 +12,10 @@ from tests.support.pilco_envs import pendulum, tiny_pilco
 pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
 
 
-def run(seed: int, policy: str = "LinearPolicy"):
-    model = PILCO(policy, pendulum(), **tiny_pilco(policy, policy_opt_iters=4, seed=seed))
+def run(seed: int, policy: str = "LinearPolicy", n_threads: int | str = "auto"):
+    model = PILCO(
+        policy, pendulum(), **tiny_pilco(policy, policy_opt_iters=4, seed=seed, n_threads=n_threads)
+    )
     model.learn(total_timesteps=60)
     vec = model.get_env()
     obs = vec.reset()
@@ -26,10 +28,14 @@ def run(seed: int, policy: str = "LinearPolicy"):
     return model, np.sum(actions), np.sum(rewards)
 
 
-@pytest.mark.parametrize("policy", ["LinearPolicy", "MlpPolicy"])
-def test_same_seed_same_result(policy):
-    model_a, actions_a, rewards_a = run(3, policy)
-    model_b, actions_b, rewards_b = run(3, policy)
+@pytest.mark.parametrize(
+    "policy, threads",
+    [("LinearPolicy", ("auto", "auto")), ("MlpPolicy", ("auto", "auto")), ("RBFPolicy", (1, 3))],
+)
+def test_same_seed_same_result(policy, threads):
+    # n_threads only spreads the fused kernel's pairs over workers, which compute the same numbers
+    model_a, actions_a, rewards_a = run(3, policy, threads[0])
+    model_b, actions_b, rewards_b = run(3, policy, threads[1])
     assert actions_a == actions_b
     assert rewards_a == rewards_b
     np.testing.assert_array_equal(model_a.dataset.observations, model_b.dataset.observations)

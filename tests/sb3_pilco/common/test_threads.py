@@ -1,4 +1,7 @@
-"""``n_threads``: an int, ``"auto"`` (at most 2, capped by torch's own count) or None, restored after."""
+"""``n_threads``: an int, ``"auto"`` (at most 2, capped by torch's own count) or None, restored after.
+
+Inside ``learn()`` torch runs on one thread and the fused kernel on ``n_threads`` workers.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +9,7 @@ import pytest
 import torch
 
 from sb3_pilco import PILCO
-from sb3_pilco.common.numerics import resolve_threads, torch_threads
+from sb3_pilco.common.numerics import get_kernel_workers, kernel_workers, learning_threads, resolve_threads
 from tests.support.pilco_envs import pendulum, tiny_pilco
 
 
@@ -33,12 +36,18 @@ def test_bad_settings_are_named(bad):
 
 
 def test_threads_are_set_inside_and_restored(torch_count):
-    torch.set_num_threads(1)
-    with torch_threads(2):
-        assert torch.get_num_threads() == 2
-    assert torch.get_num_threads() == 1
-    with torch_threads(None):
-        assert torch.get_num_threads() == 1
+    torch.set_num_threads(2)
+    assert get_kernel_workers() == 2  # outside learn(): as many as torch has
+    with learning_threads(3):
+        assert torch.get_num_threads() == 1 and get_kernel_workers() == 3
+    assert torch.get_num_threads() == 2 and get_kernel_workers() == 2
+    with learning_threads(None):
+        assert torch.get_num_threads() == 2 and get_kernel_workers() == 2
+    with kernel_workers(4):
+        assert get_kernel_workers() == 4
+    with pytest.raises(ValueError, match="kernel workers"):
+        with kernel_workers(0):
+            pass
 
 
 def test_default_is_auto():

@@ -5,6 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from sb3_pilco.common.numerics import kernel_workers
+from sb3_pilco.moment_matching import second_moments
 from sb3_pilco.moment_matching.gp_prediction import _pairs
 from sb3_pilco.moment_matching.second_moments import block_elements, jacobians_skipped, pair_second_moments
 
@@ -102,6 +104,58 @@ def test_mean_covariance_only_path_matches_reference_gradients(dense):
     ref_grads = (ref_grads[0], ref_grads[1], sym(ref_grads[2]), ref_grads[3])
     for g, r in zip(grads, ref_grads, strict=True):
         torch.testing.assert_close(g, r, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("dense", [False, True], ids=["gp2", "gp0"])
+@pytest.mark.parametrize("grad_of", ["moments", "points"])
+def test_workers_compute_exactly_what_one_thread_computes(monkeypatch, dense, grad_of):
+    # The pair groups run on several threads, each on one intra-op thread: bit for bit the same numbers.
+    gen = torch.Generator().manual_seed(4)
+    first, second, _ = _pairs(5)
+    args = _args(gen, (2,), 5, 40, 4, dense=dense, shared=False)
+    if dense:
+        args[7] = args[7].detach()  # a weight that needs its gradient keeps Q in order: one thread
+    else:
+        args[7] = None
+    wrt = [1, 3, 4, 5] + ([0, 2, 6] if grad_of == "points" else [])
+    for i in set(range(7)) - set(wrt):
+        args[i] = args[i].detach()
+    submitted = []
+    pool = second_moments._pool
+
+    def counting_pool(n):
+        submitted.append(n)
+        return pool(n)
+
+    monkeypatch.setattr(second_moments, "_pool", counting_pool)
+    results = {}
+    for workers in (1, 2, 3):
+        with kernel_workers(workers), block_elements(300):  # 300: several row blocks per pair
+            value = pair_second_moments(*args, (first, second))
+            results[workers] = (value, torch.autograd.grad(value.square().sum(), [args[i] for i in wrt]))
+    assert submitted == [1, 2]  # workers - 1 helpers, in the forward pass only
+    for workers in (2, 3):
+        assert torch.equal(results[workers][0], results[1][0])
+        for g, ref in zip(results[workers][1], results[1][1], strict=True):
+            assert torch.equal(g, ref)
+    torch.testing.assert_close(results[1][0], _reference(*args, (first, second)), rtol=1e-12, atol=1e-12)
+
+
+def test_a_failing_worker_raises():
+    gen = torch.Generator().manual_seed(5)
+    first, second, _ = _pairs(3)
+    args = _args(gen, (), 3, 6, 2, dense=False, shared=True)[:7] + [None]
+
+    def boom(*_):
+        raise RuntimeError("worker failed")
+
+    with kernel_workers(2), pytest.raises(RuntimeError, match="worker failed"):
+        second_moments._run_tasks(
+            boom, [(0, 0), (0, 1)], 4, F64, torch.device("cpu"), workers=2, keep_q=False
+        )
+    value = pair_second_moments(*args, (first, second))  # the pool still works afterwards
+    with kernel_workers(2):
+        assert torch.equal(pair_second_moments(*args, (first, second)), value)
 
 
 def test_no_grad_and_skipped_jacobians_give_the_same_value():
