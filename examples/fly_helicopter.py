@@ -55,7 +55,8 @@ class Args:
     ``saturating`` (known cost around the origin, width 1: prior knowledge of the target; see
     ``fly_helicopter_known_cost.py``)"""
     n_threads: str = "auto"
-    """torch threads while learning: ``auto`` (the library default, at most 2) or a number"""
+    """threads of the moment-matching kernel while learning: ``auto`` (the library default, at most 2) or a
+    number (what is learned does not depend on it)"""
     out_dir: str = "runs/fly_helicopter"
     """folder for the model, the GIF, the summary and TensorBoard logs (a sub-folder per MDP)"""
     tensorboard: bool = True

@@ -162,14 +162,14 @@ def resolve_threads(n_threads: int | str | None) -> int | None:
     """The thread count of a ``n_threads`` setting (None: leave torch's).
 
     An int ≥ 1 as it is; ``"auto"``: ``min(2, torch.get_num_threads())``, so ``OMP_NUM_THREADS=1`` or a 1-core
-    machine gives 1.
+    machine gives 1 (inside :func:`learning_threads`, where torch has one thread, the cap is its workers).
 
     :raises ValueError: for anything else.
     """
     if n_threads is None:
         return None
     if isinstance(n_threads, str) and n_threads == "auto":
-        return max(1, min(AUTO_THREADS, torch.get_num_threads()))
+        return max(1, min(AUTO_THREADS, get_kernel_workers()))
     if isinstance(n_threads, numbers.Integral) and not isinstance(n_threads, bool) and int(n_threads) >= 1:
         return int(n_threads)  # numpy integers too
     raise ValueError(f"n_threads must be an int >= 1, 'auto' or None, got {n_threads!r}")

@@ -40,6 +40,9 @@ def test_threads_are_set_inside_and_restored(torch_count):
     assert get_kernel_workers() == 2  # outside learn(): as many as torch has
     with learning_threads(3):
         assert torch.get_num_threads() == 1 and get_kernel_workers() == 3
+        assert resolve_threads("auto") == 2  # nested: capped by the workers, not by torch's one thread
+        with learning_threads("auto"):
+            assert torch.get_num_threads() == 1 and get_kernel_workers() == 2
     assert torch.get_num_threads() == 2 and get_kernel_workers() == 2
     with learning_threads(None):
         assert torch.get_num_threads() == 2 and get_kernel_workers() == 2
