@@ -14,7 +14,7 @@ above). Each record holds:
   the later checkpoints: flights the model has not seen), and ``train_nlpd`` on its own data;
 * ``J``: the predicted ``J`` of the run's policy at ``H`` (the warm start of that optimisation);
 * ``J_grad_s``: the median wall time of ``J + ∇J`` at ``H``, with ``threads`` as ``learn()`` sets them;
-* ``fit_s``: the wall time of the fit.
+* ``fit_s``: the wall time of the fit; ``torch_threads`` and ``kernel_workers`` as the case ran.
 
 pilco-matlab switches when the data outgrow the inducing set, ``N > M`` (``pilco_math.md``, "Sparse"); the
 defaults switched at ``N > 300`` with ``M = 200``, so that an exact GP at ``200 < N ≤ 300`` cost up to
@@ -56,21 +56,28 @@ def heldout_data(checkpoints: Path, n_seen: int) -> Any:
     return dataset.select(list(range(n_seen, len(dataset))))
 
 
-def run_case(checkpoints: Path, trial: int, threshold: int, horizon: int, repeats: int) -> dict[str, Any]:
-    """One (trial, threshold) case: fit as ``learn()`` does, then score and time the fitted model."""
+def run_case(
+    checkpoints: Path, trial: int, threshold: int, horizon: int, repeats: int, n_threads: Any = "auto"
+) -> dict[str, Any]:
+    """One (trial, threshold) case: fit as ``learn()`` does, then score and time the fitted model.
+
+    :param n_threads: PILCO's ``n_threads`` for the case (the run's saved setting is replaced).
+    """
     import numpy as np
     import torch
     from stable_baselines3.common.logger import configure
 
     from sb3_pilco import PILCO
-    from sb3_pilco.common.numerics import learning_threads
+    from sb3_pilco.common.numerics import get_kernel_workers, learning_threads
     from sb3_pilco.pilco import planning
     from sb3_pilco.pilco.diagnostics import flight_nlpd
 
     algo = PILCO.load(checkpoints / f"pilco_{trial - 1}_trials.zip")
     algo.sparse_threshold = threshold
     algo.set_logger(configure(None, [""]))
+    algo.n_threads = n_threads
     with learning_threads(algo.n_threads):
+        threads = {"torch_threads": torch.get_num_threads(), "kernel_workers": get_kernel_workers()}
         fit_s = algo._fit_models()
         heldout = heldout_data(checkpoints, algo.dataset_size)
         problem = planning.planning_problem(algo, horizon)
@@ -102,8 +109,7 @@ def run_case(checkpoints: Path, trial: int, threshold: int, horizon: int, repeat
         "J": value,
         "J_grad_s": statistics.median(times),
         "fit_s": fit_s,
-        "threads": torch.get_num_threads(),
-        "kernel_workers": algo.n_threads,
+        **threads,
     }
 
 
@@ -114,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--thresholds", type=int, nargs="+", default=[300, 200])
     parser.add_argument("--horizon", type=int, default=60)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--n-threads", default="auto", help="PILCO's n_threads: auto or an int")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--allow-dirty", action="store_true")
     args = parser.parse_args(argv)
@@ -124,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     for trial in args.trials:
         for threshold in args.thresholds:
             load_before, cpu_before = os.getloadavg()[0], cpu_times()
-            record = run_case(args.checkpoints, trial, threshold, args.horizon, args.repeats)
+            n_threads = args.n_threads if args.n_threads == "auto" else int(args.n_threads)
+            record = run_case(args.checkpoints, trial, threshold, args.horizon, args.repeats, n_threads)
             record.update(
                 schema=SCHEMA,
                 load_avg_1m_before=load_before,

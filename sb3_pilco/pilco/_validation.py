@@ -95,9 +95,13 @@ def check_settings(s: Mapping[str, Any]) -> None:
             raise ValueError(f"{name} must be one of {allowed}, got {s[name]!r}")
     if s["max_horizon"] < s["horizon"]:
         raise ValueError(f"max_horizon ({s['max_horizon']}) must be >= horizon ({s['horizon']})")
-    for name in ("min_trial_length", "sparse_threshold"):
-        if s[name] is not None and int(s[name]) < 1:
-            raise ValueError(f"{name} must be None or >= 1, got {s[name]}")
+    if s["min_trial_length"] is not None and int(s["min_trial_length"]) < 1:
+        raise ValueError(f"min_trial_length must be None or >= 1, got {s['min_trial_length']}")
+    threshold = s["sparse_threshold"]
+    if not (threshold is None or threshold == "auto") and (
+        isinstance(threshold, (str, bool)) or int(threshold) < 1
+    ):
+        raise ValueError(f"sparse_threshold must be None, 'auto' or an int >= 1, got {threshold!r}")
     cost = s["cost"]
     if (isinstance(cost, str) and cost not in ("reward_model", "saturating")) or not (
         isinstance(cost, str) or callable(cost)

@@ -91,7 +91,9 @@ class PILCO(BaseAlgorithm):
     :param policy_opt_stall: ``(evals, rtol)``: end a policy optimisation early once the best ``J`` has
         improved by at most ``rtol·|J|`` over the last ``evals`` evaluations. None (default): every
         optimisation spends its budget.
-    :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions (None: never).
+    :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions: an int, ``"auto"``
+        (default: ``n_inducing``, once the data outgrow the inducing set, as pilco-matlab's ``N > M``) or
+        None (never).
     :param n_inducing: inducing inputs of the sparse GP.
     :param gp_kwargs: extra dynamics-GP arguments: ``noise_floor``; sparse only: ``learn_inducing``
         (default False: a random data subset, each output trained alone, seconds instead of minutes).
@@ -144,7 +146,7 @@ class PILCO(BaseAlgorithm):
         policy_opt_max_evals: int | None = None,
         policy_restarts: int = 2,
         policy_opt_stall: tuple[int, float] | None = None,
-        sparse_threshold: int | None = 300,
+        sparse_threshold: int | str | None = "auto",
         n_inducing: int = 200,
         gp_kwargs: dict[str, Any] | None = None,
         snr_threshold: float = 500.0,
@@ -267,7 +269,7 @@ class PILCO(BaseAlgorithm):
         from sb3_pilco.models.fitting import FitSettings
 
         return FitSettings(
-            sparse_threshold=self.sparse_threshold,
+            sparse_threshold=self.resolved_sparse_threshold,
             n_inducing=self.n_inducing,
             gp_kwargs=self.gp_kwargs,
             train_kwargs=dict(
@@ -283,6 +285,13 @@ class PILCO(BaseAlgorithm):
     def uses_reward_model(self) -> bool:
         """Whether the cost is the learned reward model (``cost="reward_model"``)."""
         return isinstance(self.cost, str) and self.cost == "reward_model"
+
+    @property
+    def resolved_sparse_threshold(self) -> int | None:
+        """``sparse_threshold`` with ``"auto"`` resolved to ``n_inducing`` (None: never sparse)."""
+        if self.sparse_threshold == "auto":
+            return self.n_inducing
+        return None if self.sparse_threshold is None else int(self.sparse_threshold)
 
     @property
     def dataset_size(self) -> int:

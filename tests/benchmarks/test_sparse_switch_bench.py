@@ -23,7 +23,7 @@ def folder(tmp_path_factory):
 
 
 def test_the_threshold_picks_the_model_and_the_rest_is_held_out(folder):
-    exact = bench.run_case(folder, 3, 10**6, horizon=3, repeats=1)
+    exact = bench.run_case(folder, 3, 10**6, horizon=3, repeats=1, n_threads=2)
     sparse = bench.run_case(folder, 3, 5, horizon=3, repeats=1)
     n_seen = len(PILCO.load(folder / "pilco_2_trials.zip").dataset)
     n_all = max(len(PILCO.load(p).dataset) for p in folder.glob("pilco_*_trials.zip"))
@@ -31,4 +31,5 @@ def test_the_threshold_picks_the_model_and_the_rest_is_held_out(folder):
         assert record["N"] == n_seen and record["heldout_n"] == n_all - n_seen > 0
         assert all(math.isfinite(record[k]) for k in ("heldout_nlpd", "train_nlpd", "J", "J_grad_s", "fit_s"))
     assert exact["sparse_M"] is None and sparse["sparse_M"] == 10
+    assert (exact["torch_threads"], exact["kernel_workers"]) == (1, 2)
     assert exact["J"] != sparse["J"]  # two different models of the same data

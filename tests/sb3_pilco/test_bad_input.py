@@ -103,6 +103,7 @@ def test_unknown_policy_name():
         (dict(cost_transform="neutral"), "cost_transform"),
         (dict(reward_scale=0.0), "reward_scale"),
         (dict(sparse_threshold=0), "sparse_threshold"),
+        (dict(sparse_threshold="sometimes"), "sparse_threshold"),
         (dict(start_var_floor=0.0), "start_var_floor"),
         (dict(angle_indices=[5]), "angle_indices"),
     ],
