@@ -159,25 +159,34 @@ def _run_tasks(
         return
     pending = iter(tasks)
     lock = threading.Lock()
+    failed = threading.Event()  # a worker raised: the others take no new task
 
     def drain() -> None:
         workspace = _workspace(block_max, dtype, device)
-        with torch.no_grad():
-            while True:
-                with lock:
-                    task = next(pending, None)
-                if task is None:
-                    return
-                run(task[0], task[1], workspace)
+        try:
+            with torch.no_grad():
+                while not failed.is_set():
+                    with lock:
+                        task = next(pending, None)
+                    if task is None:
+                        return
+                    run(task[0], task[1], workspace)
+        except BaseException:
+            failed.set()
+            raise
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # each worker computes its groups alone
     try:
         pool = _pool(workers - 1)
         futures = [pool.submit(drain) for _ in range(workers - 1)]
-        drain()
+        try:
+            drain()
+        finally:
+            # every helper is done before the outputs are read or torch's threads are restored
+            concurrent.futures.wait(futures)
         for future in futures:
-            future.result()
+            future.result()  # re-raises a helper's exception
     finally:
         torch.set_num_threads(threads)
 

@@ -91,9 +91,9 @@ class PILCO(BaseAlgorithm):
     :param policy_opt_stall: ``(evals, rtol)``: end a policy optimisation early once the best ``J`` has
         improved by at most ``rtol·|J|`` over the last ``evals`` evaluations. None (default): every
         optimisation spends its budget.
-    :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions: an int, ``"auto"``
-        (default: ``n_inducing``, once the data outgrow the inducing set, as pilco-matlab's ``N > M``) or
-        None (never).
+    :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions: an int (default
+        300), ``"auto"`` (``n_inducing``: once the data outgrow the inducing set, as pilco-matlab's ``N > M``;
+        cheaper, but it learned in more flights on MDPs 1, 5 and 6, see the docs) or None (never).
     :param n_inducing: inducing inputs of the sparse GP.
     :param gp_kwargs: extra dynamics-GP arguments: ``noise_floor``; sparse only: ``learn_inducing``
         (default False: a random data subset, each output trained alone, seconds instead of minutes).
@@ -146,7 +146,7 @@ class PILCO(BaseAlgorithm):
         policy_opt_max_evals: int | None = None,
         policy_restarts: int = 2,
         policy_opt_stall: tuple[int, float] | None = None,
-        sparse_threshold: int | str | None = "auto",
+        sparse_threshold: int | str | None = 300,
         n_inducing: int = 200,
         gp_kwargs: dict[str, Any] | None = None,
         snr_threshold: float = 500.0,

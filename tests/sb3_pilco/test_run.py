@@ -226,9 +226,10 @@ def test_sparse_switch():
 
 @pytest.mark.parametrize("n_inducing, sparse", [(15, True), (25, False)])
 def test_sparse_switch_auto_is_once_the_data_outgrow_the_inducing_set(n_inducing, sparse):
-    # the default "auto": sparse above n_inducing transitions (pilco-matlab's N > M); the fit sees 20
-    model = PILCO("LinearPolicy", pendulum(), **tiny_pilco(n_inducing=n_inducing))
-    assert model.sparse_threshold == "auto" and model.resolved_sparse_threshold == n_inducing
+    assert PILCO("LinearPolicy", pendulum(), **tiny_pilco()).resolved_sparse_threshold == 300  # the default
+    # "auto": sparse above n_inducing transitions (pilco-matlab's N > M); the fit sees 20
+    model = PILCO("LinearPolicy", pendulum(), **tiny_pilco(n_inducing=n_inducing, sparse_threshold="auto"))
+    assert model.resolved_sparse_threshold == n_inducing
     model.learn(total_timesteps=21)
     assert isinstance(model.dynamics, SparseDynamicsGP) is sparse
 
