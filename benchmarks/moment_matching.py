@@ -23,10 +23,10 @@ minute (``repeats`` records how many). ``peak_mem_mb`` is the peak RSS of the ca
 data included). Output: a JSON list, one record per case, with the keys ``N, H, E, F, sparse_M, threads,
 J_s, J_grad_s, peak_mem_mb, torch, machine`` and, to read wall times on a shared machine, ``repeats``,
 ``J_cpu_s``/``J_grad_cpu_s`` (medians of the process CPU time, all threads), ``load_avg_1min`` (at the
-start of the case) and ``omp_wait_policy`` (the inherited ``OMP_WAIT_POLICY``). On a machine shared with other
-busy processes, run the multi-thread cases with ``OMP_WAIT_POLICY=PASSIVE``: with libgomp's default
-(spinning) wait, a thread whose partner is descheduled spins at every barrier, which measured 10-30x more
-CPU time for 2 threads on an oversubscribed 2-core box.
+start of the case) and ``omp_wait_policy`` (the inherited ``OMP_WAIT_POLICY``). Since torch itself runs on one
+thread, the wait policy no longer matters here; before the kernel workers, with torch's own threads and
+libgomp's default (spinning) wait, a thread whose partner was descheduled spun at every barrier, which
+measured 10-30x more CPU time for 2 threads on an oversubscribed 2-core box.
 """
 
 from __future__ import annotations

@@ -13,7 +13,8 @@ transitions). From it :func:`sb3_pilco.pilco.planning.planning_problem` forms th
 fitted dynamics GP (exact or sparse, as the loop switched), the reward GP's cost block, and the rollout runs
 the controller and the squash, as in ``learn()``.
 
-Per case (trial ``k``, horizon ``H``, threads ``T``), in a subprocess of its own with ``T`` torch threads:
+Per case (trial ``k``, horizon ``H``, threads ``T``), in a subprocess of its own, with ``T`` threads as
+``learn()`` sets them (the fused kernel on ``T`` workers, torch on one thread: ``numerics.learning_threads``):
 
 * ``setup_s``: forming the problem (the posteriors, the start distribution), once per optimisation;
 * ``J_s``: one rollout under ``torch.no_grad()``; ``J_grad_s``: one rollout with autograd and ``backward()``;
@@ -32,8 +33,9 @@ Per case (trial ``k``, horizon ``H``, threads ``T``), in a subprocess of its own
 
 Every record carries the commit (the tree must be clean unless ``--allow-dirty``), the machine, the load
 average and the CPU steal over the case (``/proc/stat``): compare speeds as ratios within one run. Run it
-alone (``DEVELOPERS.md``: CPU discipline). ``OMP_WAIT_POLICY`` is recorded: with ``PASSIVE`` two threads
-measured slower than one here (``docs/modules/pilco.md``, *Speed*).
+alone (``DEVELOPERS.md``: CPU discipline). ``OMP_WAIT_POLICY`` is recorded: with torch's own threads (before
+the kernel workers) and ``PASSIVE``, two threads measured slower than one here (``docs/modules/pilco.md``,
+*Speed*).
 """
 
 from __future__ import annotations
