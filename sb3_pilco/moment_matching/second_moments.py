@@ -44,6 +44,7 @@ import concurrent.futures
 import contextlib
 import contextvars
 import math
+import os
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -105,18 +106,23 @@ def jacobians_skipped() -> Iterator[None]:
 
 
 _POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_POOL_PID = -1
 _POOL_LOCK = threading.Lock()
 _LOCAL = threading.local()
 
 
 def _pool(n: int) -> concurrent.futures.ThreadPoolExecutor:
-    """A process-wide pool of at least ``n`` helper threads (kept between calls: starting threads costs)."""
-    global _POOL
+    """A process-wide pool of at least ``n`` helper threads (kept between calls: starting threads costs).
+
+    A forked child does not inherit the parent's threads, so it gets a pool of its own.
+    """
+    global _POOL, _POOL_PID
     with _POOL_LOCK:
-        if _POOL is None or _POOL._max_workers < n:
-            if _POOL is not None:
+        if _POOL is None or _POOL._max_workers < n or _POOL_PID != os.getpid():
+            if _POOL is not None and _POOL_PID == os.getpid():
                 _POOL.shutdown(wait=False)
             _POOL = concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="sb3_pilco_kernel")
+            _POOL_PID = os.getpid()
         return _POOL
 
 

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import time
+
 import pytest
 import torch
 
@@ -156,6 +160,36 @@ def test_a_failing_worker_raises():
     value = pair_second_moments(*args, (first, second))  # the pool still works afterwards
     with kernel_workers(2):
         assert torch.equal(pair_second_moments(*args, (first, second)), value)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_forked_child_gets_a_pool_of_its_own():
+    # the parent's helper threads do not exist in a forked child: reusing its pool would hang
+    gen = torch.Generator().manual_seed(6)
+    first, second, _ = _pairs(3)
+    args = _args(gen, (), 3, 6, 2, dense=False, shared=True)[:7] + [None]
+    with kernel_workers(2):
+        value = pair_second_moments(*args, (first, second)).detach()
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: compute with two workers again, report, and leave at once
+        ok = False
+        try:
+            torch.set_num_threads(1)  # no OpenMP region in the child: libgomp is not fork-safe
+            with kernel_workers(2):
+                ok = torch.equal(pair_second_moments(*args, (first, second)).detach(), value)
+        finally:
+            os.write(write, b"1" if ok else b"0")
+            os._exit(0)
+    os.close(write)
+    deadline = time.monotonic() + 60
+    while os.waitpid(pid, os.WNOHANG) == (0, 0):
+        if time.monotonic() > deadline:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            pytest.fail("the forked child hung in the kernel")
+        time.sleep(0.05)
+    assert os.read(read, 1) == b"1"
 
 
 def test_no_grad_and_skipped_jacobians_give_the_same_value():
