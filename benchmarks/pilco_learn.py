@@ -33,8 +33,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.records import (  # noqa: E402
+    clean_revision,
     cpu_times,
-    git_revision,
     machine_info,
     package_versions,
     steal_fraction,
@@ -169,9 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--allow-dirty", action="store_true", help="run from a work tree with changes")
     args = parser.parse_args(argv)
 
-    revision = git_revision()
-    if revision["dirty"] and not args.allow_dirty:
-        parser.error("the work tree has uncommitted changes: commit first (records must name a clean commit)")
+    revision = clean_revision(parser, args.allow_dirty)
     overrides = {}
     for item in args.set:
         key, _, value = item.partition("=")

@@ -55,8 +55,8 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.records import (  # noqa: E402
+    clean_revision,
     cpu_times,
-    git_revision,
     machine_info,
     package_versions,
     steal_fraction,
@@ -296,9 +296,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.checkpoints is None or args.out is None:
         parser.error("--checkpoints and --out are required")
-    revision = git_revision()
-    if revision["dirty"] and not args.allow_dirty:
-        parser.error("the work tree has uncommitted changes: commit first (records must name a clean commit)")
+    revision = clean_revision(parser, args.allow_dirty)
     optimise_cases = parse_optimise(args.optimise)
     variants = {}
     for item in args.variant:

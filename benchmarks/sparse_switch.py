@@ -37,8 +37,8 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.records import (  # noqa: E402
+    clean_revision,
     cpu_times,
-    git_revision,
     machine_info,
     package_versions,
     steal_fraction,
@@ -124,9 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--allow-dirty", action="store_true")
     args = parser.parse_args(argv)
-    revision = git_revision()
-    if revision["dirty"] and not args.allow_dirty:
-        parser.error("the work tree has uncommitted changes: commit first (records must name a clean commit)")
+    revision = clean_revision(parser, args.allow_dirty)
     records = []
     for trial in args.trials:
         for threshold in args.thresholds:

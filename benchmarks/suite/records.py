@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import json
 import os
@@ -89,6 +90,17 @@ def git_revision() -> dict[str, Any]:
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None, "dirty": None}
     return {"commit": head, "dirty": bool(dirty)}
+
+
+def clean_revision(parser: argparse.ArgumentParser, allow_dirty: bool) -> dict[str, Any]:
+    """:func:`git_revision`; ``parser.error`` when the work tree has changes, unless ``allow_dirty``.
+
+    Records must name the clean commit whose code made them.
+    """
+    revision = git_revision()
+    if revision["dirty"] and not allow_dirty:
+        parser.error("the work tree has uncommitted changes: commit first (records must name a clean commit)")
+    return revision
 
 
 def write_json(path: Path, data: Any) -> Path:

@@ -138,3 +138,17 @@ def test_the_doc_block_is_replaced_and_the_rest_kept(tmp_path: Path) -> None:
     doc.write_text("no markers")
     with pytest.raises(ValueError, match="has no"):
         pilco_learn_table.update_doc(doc, "x")
+
+
+def test_records_refuse_a_dirty_tree(monkeypatch):
+    import argparse
+
+    from benchmarks.suite import records
+
+    parser = argparse.ArgumentParser()
+    monkeypatch.setattr(records, "git_revision", lambda: {"commit": "abc", "dirty": True})
+    with pytest.raises(SystemExit):
+        records.clean_revision(parser, allow_dirty=False)
+    assert records.clean_revision(parser, allow_dirty=True) == {"commit": "abc", "dirty": True}
+    monkeypatch.setattr(records, "git_revision", lambda: {"commit": "abc", "dirty": False})
+    assert records.clean_revision(parser, allow_dirty=False)["commit"] == "abc"
