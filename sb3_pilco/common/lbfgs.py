@@ -16,6 +16,14 @@ failed even with jitter), or when the objective or its gradient is not finite. W
   that made the objective diverge. A failure before any finite point still stops the run. The policy
   optimisation then perturbs the start and runs again.
 
+With ``scales``, L-BFGS works in the coordinates ``z = θ · scale`` (elementwise, one positive tensor per
+parameter) instead of ``θ``: a diagonal change of variables, so that a unit step moves each parameter by
+``1/scale`` (e.g. a policy gain by one action unit per input standard deviation). The objective is still
+evaluated at ``θ = z / scale``; only the geometry of the search changes (the quasi-Newton start ``H_0 = γ I``
+and the first step act on comparable coordinates). The scales are rounded to powers of two, so that
+``θ → z → θ`` is exact: the first evaluation is at the start itself, and a run leaves no rounding behind.
+Without ``scales`` the parameters are optimised as they are.
+
 The lowest finite objective seen and its parameters are kept across runs (:attr:`GuardedLBFGS.best_value`,
 :meth:`GuardedLBFGS.restore_best`); the parameters are not restored automatically.
 """
@@ -81,7 +89,10 @@ class GuardedLBFGS:
         at most ``stall_rtol · |best|`` over the last ``stall_evals`` finite evaluations. None: no such rule
         (L-BFGS runs until its tolerances or its budget stop it).
     :param stall_rtol: the relative improvement that counts as none (see ``stall_evals``).
-    :raises ValueError: if ``params`` is empty, or the stall rule is malformed.
+    :param scales: one positive, finite tensor per parameter, broadcastable to it: L-BFGS searches over
+        ``z = θ · scale``, each scale rounded to a power of two (see the module notes); None: over ``θ``.
+    :raises ValueError: if ``params`` is empty, the stall rule is malformed, or a scale does not fit its
+        parameter or is not positive and finite.
     """
 
     def __init__(
@@ -98,10 +109,14 @@ class GuardedLBFGS:
         name: str = "the objective",
         stall_evals: int | None = None,
         stall_rtol: float = 0.0,
+        scales: Sequence[torch.Tensor] | None = None,
     ) -> None:
         self.params = list(params)
         if not self.params:
             raise ValueError("GuardedLBFGS needs at least one parameter to optimise")
+        self.scales = None if scales is None else _checked_scales(self.params, scales)
+        #: what torch's L-BFGS moves: ``params`` themselves, or the scaled coordinates of the current run
+        self._coords: list[torch.Tensor] = self.params
         if stall_evals is not None and (int(stall_evals) < 1 or not stall_rtol >= 0.0):
             raise ValueError(
                 f"the stall rule needs stall_evals >= 1 and stall_rtol >= 0, got {stall_evals}, {stall_rtol}"
@@ -140,8 +155,12 @@ class GuardedLBFGS:
         :param max_eval: budget of closure calls of this run (torch's ``max_eval``).
         :return: the iterations done and the failure that stopped the run, if any.
         """
+        if self.scales is not None:
+            self._coords = [
+                (p.detach() * s).requires_grad_(True) for p, s in zip(self.params, self.scales, strict=True)
+            ]
         optimiser = torch.optim.LBFGS(
-            self.params,
+            self._coords,
             lr=self.lr,
             max_iter=max_iter,
             max_eval=max_eval,
@@ -158,7 +177,7 @@ class GuardedLBFGS:
             failure = err
         except _Stalled:
             stalled = True
-        iterations = int(optimiser.state.get(self.params[0], {}).get("n_iter", 0))
+        iterations = int(optimiser.state.get(self._coords[0], {}).get("n_iter", 0))
         return LBFGSRun(iterations, failure, stalled)
 
     def stalled(self) -> bool:
@@ -179,11 +198,15 @@ class GuardedLBFGS:
         if not self.back_off or not math.isfinite(self.best_value):
             raise NonFiniteObjective(str(err)) from err
         self.failed_evaluations += 1
-        for p in self.params:
+        for p in (*self.params, *self._coords):
             p.grad = torch.zeros_like(p)
         return torch.tensor(abs(self.best_value) * 10.0 + 1e6, dtype=self.params[0].dtype)
 
     def _closure(self) -> torch.Tensor:
+        if self.scales is not None:
+            with torch.no_grad():
+                for p, z, s in zip(self.params, self._coords, self.scales, strict=True):
+                    p.copy_(z / s)
         for p in self.params:
             p.grad = None
         self.attempts += 1
@@ -199,6 +222,10 @@ class GuardedLBFGS:
         norm_sq = sum(float((p.grad**2).sum()) for p in self.params if p.grad is not None)
         if not math.isfinite(norm_sq):
             return self._failed(NonFiniteObjective(f"non-finite gradient of {self.name}"))
+        if self.scales is not None:
+            # dJ/dz = dJ/dθ / scale (θ = z / scale)
+            for p, z, s in zip(self.params, self._coords, self.scales, strict=True):
+                z.grad = torch.zeros_like(z) if p.grad is None else p.grad / s
         current = float(value.detach())
         if self.evaluations == 0:
             self.initial_value = current
@@ -211,3 +238,29 @@ class GuardedLBFGS:
         if self.stalled():
             raise _Stalled
         return value
+
+
+def _checked_scales(params: Sequence[torch.Tensor], scales: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+    """``scales`` as tensors of their parameters' dtype, after checking their number, shapes and values."""
+    scales = list(scales)
+    if len(scales) != len(params):
+        raise ValueError(
+            f"scales needs one tensor per parameter: {len(params)} parameters, {len(scales)} scales"
+        )
+    out = []
+    for i, (param, scale) in enumerate(zip(params, scales, strict=True)):
+        scale_t = torch.as_tensor(scale, dtype=param.dtype).detach()
+        try:
+            fits = torch.broadcast_shapes(scale_t.shape, param.shape) == param.shape
+        except RuntimeError:
+            fits = False
+        if not fits:
+            raise ValueError(
+                f"scale {i} of shape {tuple(scale_t.shape)} does not broadcast to its parameter's shape "
+                f"{tuple(param.shape)}"
+            )
+        if not bool((torch.isfinite(scale_t) & (scale_t > 0)).all()):
+            raise ValueError(f"scale {i} must be positive and finite everywhere")
+        # a power of two: multiplying and dividing by it is exact
+        out.append(torch.exp2(torch.log2(scale_t).round()).expand(param.shape).clone())
+    return out

@@ -58,6 +58,19 @@ class Controller(nn.Module, abc.ABC):
         """
         return self.moments
 
+    def parameter_scales(self, input_scale: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Per-parameter scales that make the parameters comparable, for the policy optimisation.
+
+        The optimiser searches over ``z = θ · scale`` (:class:`~sb3_pilco.common.lbfgs.GuardedLBFGS`), so a
+        parameter measured in input units gets ``1 / input_scale`` and one per input unit gets
+        ``input_scale``. The base class has none (every parameter keeps its own units).
+
+        :param input_scale: ``(D,)`` positive spread of each controller input (e.g. its std over the data).
+        :return: ``{name: scale}`` for some of :meth:`named_parameters`, each broadcastable to its parameter;
+            the others keep scale 1.
+        """
+        return {}
+
     def spec(self) -> dict[str, Any]:
         """``{"class": "module:QualName", "kwargs": init_kwargs()}``, see :func:`controller_from_spec`."""
         cls = type(self)

@@ -50,6 +50,10 @@ class LinearController(Controller):
         """Exact moments: ``mean (... x U)``, ``cov (... x U x U)``, ``cross = Wᵀ (... x D x U)``."""
         return linear_moments(mean, cov, weight=self.weight, bias=self.bias)
 
+    def parameter_scales(self, input_scale: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``W`` in action units per input spread (``W · s``); ``b`` keeps its units."""
+        return {"weight": input_scale.reshape(1, self.state_dim)}
+
     def init_kwargs(self) -> dict[str, Any]:
         """Constructor arguments (plain Python values); see :meth:`Controller.init_kwargs`."""
         return {"state_dim": self.state_dim, "action_dim": self.action_dim, "init_std": self.init_std}

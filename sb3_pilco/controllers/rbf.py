@@ -139,6 +139,10 @@ class RBFController(Controller):
         beta = self.beta()
         return lambda mean, cov: self._moments_with(beta, mean, cov)
 
+    def parameter_scales(self, input_scale: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The centres in input spreads (``c / s``); the targets and the log-lengthscales keep their units."""
+        return {"pseudo_inputs": 1.0 / input_scale.reshape(1, self.state_dim)}
+
     def init_kwargs(self) -> dict[str, Any]:
         """Constructor arguments (plain Python values); see :meth:`Controller.init_kwargs`."""
         return {

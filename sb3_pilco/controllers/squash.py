@@ -87,6 +87,10 @@ class SquashedController(Controller):
         inner = self.controller.moments_fn()
         return lambda mean, cov: self._squash(inner(mean, cov))
 
+    def parameter_scales(self, input_scale: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The inner controller's scales (the squash has no parameters)."""
+        return {f"controller.{k}": v for k, v in self.controller.parameter_scales(input_scale).items()}
+
     def init_kwargs(self) -> dict[str, Any]:
         """Constructor arguments (plain Python values); see :meth:`Controller.init_kwargs`."""
         return {

@@ -33,6 +33,7 @@ _NON_NEGATIVE = ("horizon_increment", "max_reruns", "policy_restarts")
 _CHOICES = {
     "data_selection": ("first", "nlpd"),
     "cost_transform": ("pessimistic", "optimistic"),
+    "policy_opt_precondition": (True, False),
 }
 
 

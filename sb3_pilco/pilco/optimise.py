@@ -71,6 +71,7 @@ def minimise_lbfgs(
     history_size: int = 20,
     stall_evals: int | None = None,
     stall_rtol: float = 0.0,
+    scales: list[torch.Tensor] | None = None,
 ) -> OptimisationResult:
     """Minimise a scalar ``objective()`` over the trainable parameters of ``module``, in place.
 
@@ -88,6 +89,8 @@ def minimise_lbfgs(
     :param stall_evals: stop once the best J improved by at most ``stall_rtol·|J|`` over this many
         evaluations (:class:`~sb3_pilco.common.lbfgs.GuardedLBFGS`); None runs to the budget.
     :param stall_rtol: the relative improvement that counts as none.
+    :param scales: per trainable parameter, L-BFGS searches over ``z = θ · scale``
+        (:class:`~sb3_pilco.common.lbfgs.GuardedLBFGS`); None: over ``θ``.
     :return: an :class:`OptimisationResult`; ``module`` holds the best parameters found.
     :raises ValueError: if ``module`` has no trainable parameters.
     """
@@ -105,6 +108,7 @@ def minimise_lbfgs(
         name="J",
         stall_evals=stall_evals,
         stall_rtol=stall_rtol,
+        scales=scales,
     )
     stalled = False
 

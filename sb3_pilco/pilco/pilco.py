@@ -91,6 +91,10 @@ class PILCO(BaseAlgorithm):
     :param policy_opt_stall: ``(evals, rtol)``: end a policy optimisation early once the best ``J`` has
         improved by at most ``rtol·|J|`` over the last ``evals`` evaluations. None (default): every
         optimisation spends its budget.
+    :param policy_opt_precondition: search over the policy parameters in units of the spread of the policy
+        input over the data (gains per input std, RBF centres in input stds; a diagonal change of variables,
+        :meth:`~sb3_pilco.pilco.policies.PILCOPolicy.optimisation_scales`). The same J in fewer evaluations;
+        False: the parameters' own units, as pilco-matlab.
     :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions: an int (default
         300), ``"auto"`` (``n_inducing``: once the data outgrow the inducing set, as pilco-matlab's ``N > M``;
         cheaper, but it learned in more flights on MDPs 1, 5 and 6, see the docs) or None (never).
@@ -146,6 +150,7 @@ class PILCO(BaseAlgorithm):
         policy_opt_max_evals: int | None = None,
         policy_restarts: int = 2,
         policy_opt_stall: tuple[int, float] | None = None,
+        policy_opt_precondition: bool = True,
         sparse_threshold: int | str | None = 300,
         n_inducing: int = 200,
         gp_kwargs: dict[str, Any] | None = None,
@@ -199,6 +204,7 @@ class PILCO(BaseAlgorithm):
         self.policy_opt_max_evals = policy_opt_max_evals
         self.policy_restarts = int(policy_restarts)
         self.policy_opt_stall = check_stall(policy_opt_stall)
+        self.policy_opt_precondition = bool(policy_opt_precondition)
         self.sparse_threshold = sparse_threshold
         self.n_inducing = int(n_inducing)
         self.gp_kwargs = {"learn_inducing": False, **(gp_kwargs or {})}

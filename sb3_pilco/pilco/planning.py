@@ -182,6 +182,9 @@ def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
         algo._policy_initialised = True
     lr = float(algo.lr_schedule(algo._current_progress_remaining))
     problem = planning_problem(algo, horizon, start_dist)
+    scales = None
+    if algo.policy_opt_precondition:
+        scales = algo.policy.optimisation_scales(torch.as_tensor(algo.dataset.observations, dtype=DTYPE))
     algo.policy.set_training_mode(True)
     result = minimise_lbfgs(
         lambda: problem.trajectory(algo.policy, checkpoint=algo.checkpoint).total,
@@ -190,6 +193,7 @@ def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
         max_iter=algo.policy_opt_iters,
         max_evals=algo.policy_opt_max_evals,
         max_restarts=algo.policy_restarts,
+        scales=scales,
         **stall_settings(algo),
     )
     algo.policy.set_training_mode(False)

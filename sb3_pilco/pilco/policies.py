@@ -172,6 +172,38 @@ class PILCOPolicy(BasePolicy):
         """The controller input at a point: ``(..., D) -> (..., D')`` (float64, trig-augmented)."""
         return _trig_augment(state.to(DTYPE), self.angle_indices)
 
+    def input_spread(self, states: torch.Tensor) -> torch.Tensor:
+        """``(D',)`` std of the controller input over ``states`` ``(N, D)``, floored at 1e-3 of the largest.
+
+        An input that does not vary (or a single state) gets the floor, or 1 when no input varies, so the
+        spread is always positive and finite.
+        """
+        inputs = self.policy_input(torch.as_tensor(states, dtype=DTYPE))
+        if inputs.ndim != 2 or inputs.shape[-1] != self.input_dim:
+            raise ValueError(f"states must have shape (N, {self.state_dim}), got {tuple(states.shape)}")
+        std = inputs.std(0) if inputs.shape[0] > 1 else torch.zeros(self.input_dim, dtype=DTYPE)
+        if not bool(torch.isfinite(std).all()):
+            raise ValueError("the states must be finite to measure the spread of the policy input")
+        largest = float(std.max())
+        return std.clamp_min(1e-3 * largest) if largest > 0 else torch.ones_like(std)
+
+    def optimisation_scales(self, states: torch.Tensor) -> list[torch.Tensor]:
+        """Scales of the trainable parameters, in ``parameters()`` order, for the policy optimisation.
+
+        From :meth:`input_spread` over ``states`` and the controller's
+        :meth:`~sb3_pilco.controllers.base.Controller.parameter_scales`: the optimiser searches over
+        ``z = θ · scale``, so gains are measured per input std and RBF centres in input stds.
+        """
+        scales = {
+            f"controller.{k}": v
+            for k, v in self.controller.parameter_scales(self.input_spread(states)).items()
+        }
+        return [
+            scales.get(name, torch.ones((), dtype=param.dtype))
+            for name, param in self.named_parameters()
+            if param.requires_grad
+        ]
+
     def forward(self, obs: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
         """Squashed action at a point, float64: ``(..., D) -> (..., U)`` in ``[low, high]``."""
         return self.controller(self.policy_input(obs))

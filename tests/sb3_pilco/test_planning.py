@@ -106,11 +106,45 @@ def test_optimise_policy_is_the_plain_optimisation_of_the_rollout(fitted):
             max_iter=fitted.policy_opt_iters,
             max_evals=fitted.policy_opt_max_evals,
             max_restarts=fitted.policy_restarts,
+            scales=fitted.policy.optimisation_scales(torch.as_tensor(fitted.dataset.observations)),
         )
     finally:
         fitted.policy.set_training_mode(False)
         fitted.policy.load_state_dict(saved)
+    assert fitted.policy_opt_precondition
     assert result.values == plain.values  # exactly
+
+
+def test_policy_opt_precondition_false_searches_the_parameters_own_units(fitted):
+    """Off, the optimisation is minimise_lbfgs without scales; on, another search from the same start."""
+    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    results = {}
+    try:
+        for on in (True, False):
+            fitted.policy_opt_precondition = on
+            fitted.policy.load_state_dict(saved)
+            perturbed(fitted, 0.5, seed=5)
+            results[on] = planning.optimise_policy(fitted, 4)
+        fitted.policy.load_state_dict(saved)
+        perturbed(fitted, 0.5, seed=5)
+        fitted.policy.set_training_mode(True)
+        plain = minimise_lbfgs(
+            lambda: planning.predict_trajectory(fitted, 4).total,
+            fitted.policy,
+            lr=float(fitted.lr_schedule(fitted._current_progress_remaining)),
+            max_iter=fitted.policy_opt_iters,
+            max_evals=fitted.policy_opt_max_evals,
+            max_restarts=fitted.policy_restarts,
+        )
+    finally:
+        fitted.policy_opt_precondition = True
+        fitted.policy.set_training_mode(False)
+        fitted.policy.load_state_dict(saved)
+    assert results[False].values == plain.values
+    assert results[True].values[0] == results[False].values[0]  # the same start
+    assert results[True].values != results[False].values  # another search
+    for result in results.values():
+        assert result.best_value < result.initial_value
 
 
 def test_policy_opt_stall_ends_the_optimisation_at_its_best_point(fitted):

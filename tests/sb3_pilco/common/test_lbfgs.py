@@ -146,3 +146,83 @@ def test_stall_rule_rejects_bad_settings(evals, rtol):
     w = torch.zeros(1, dtype=F64, requires_grad=True)
     with pytest.raises(ValueError, match="stall"):
         GuardedLBFGS(lambda: quadratic(w), [w], stall_evals=evals, stall_rtol=rtol)
+
+
+# ------------------------------------------------------------------------------------------------ scales
+def badly_scaled(w: torch.Tensor) -> torch.Tensor:
+    """A quadratic whose curvatures differ by 1e6: ``θ · (1e3, 1)`` is well conditioned."""
+    return ((w * torch.tensor([1e3, 1.0], dtype=F64) - torch.tensor([1.0, 2.0], dtype=F64)) ** 2).sum()
+
+
+def test_unit_scales_change_nothing():
+    """Scales of 1 give the same evaluations, bit for bit, as no scales."""
+    values = []
+    for scales in (None, [torch.ones(2, dtype=F64)]):
+        w = torch.tensor([0.3, -0.2], dtype=F64, requires_grad=True)
+        lbfgs = GuardedLBFGS(lambda w=w: badly_scaled(w) + w.prod().sin(), [w], scales=scales)
+        lbfgs.run(max_iter=15, max_eval=20)
+        values.append(lbfgs.values)
+    assert values[0] == values[1]
+
+
+def test_scales_precondition_the_search():
+    """With the scales that whiten the curvature the minimum is found in fewer evaluations, at θ itself."""
+    evaluations = {}
+    for name, scales in (("plain", None), ("scaled", [torch.tensor([1e3, 1.0], dtype=F64)])):
+        w = torch.zeros(2, dtype=F64, requires_grad=True)
+        lbfgs = GuardedLBFGS(lambda w=w: badly_scaled(w), [w], scales=scales)
+        lbfgs.run(max_iter=100, max_eval=200)
+        lbfgs.restore_best()
+        torch.testing.assert_close(w.detach(), torch.tensor([1e-3, 2.0], dtype=F64), rtol=1e-6, atol=1e-9)
+        evaluations[name] = lbfgs.evaluations
+    assert evaluations["scaled"] < evaluations["plain"]
+
+
+def test_scaled_search_evaluates_at_theta_and_reports_its_gradient():
+    """The objective sees θ = z / scale, and grad_norm is the gradient of θ, not of z."""
+    w = torch.tensor([0.1, 1 / 3], dtype=F64, requires_grad=True)  # not exact in binary: θ·s/s could round
+    seen = []
+
+    def objective():
+        seen.append(w.detach().clone())
+        return (w**2).sum()
+
+    lbfgs = GuardedLBFGS(objective, [w], scales=[torch.tensor([10.0, 0.3], dtype=F64)])
+    assert torch.equal(lbfgs.scales[0], torch.tensor([8.0, 0.25], dtype=F64))  # powers of two
+    lbfgs.run(max_iter=2, max_eval=3)
+    assert torch.equal(seen[0], torch.tensor([0.1, 1 / 3], dtype=F64))  # the start itself
+    assert lbfgs.values == [float((x**2).sum()) for x in seen]
+    torch.testing.assert_close(w.grad, 2 * seen[-1])
+    assert lbfgs.grad_norm == pytest.approx(float((2 * lbfgs.best_params[0]).norm()))
+
+
+def test_a_failure_backs_off_in_scaled_coordinates():
+    """A NaN at a trial point is backed off from as without scales, and the best point is kept."""
+    w = torch.tensor([0.5], dtype=F64, requires_grad=True)
+    lbfgs = GuardedLBFGS(
+        lambda: torch.where(w.abs() > 2, torch.nan, (w - 1.5) ** 2).sum(),
+        [w],
+        back_off=True,
+        scales=[torch.tensor([0.1], dtype=F64)],  # the first step in z overshoots into the NaN region
+    )
+    run = lbfgs.run(max_iter=20, max_eval=40)
+    lbfgs.restore_best()
+    assert run.failure is None and lbfgs.failed_evaluations >= 1
+    assert abs(float(w) - 1.5) < 1e-6
+
+
+@pytest.mark.parametrize(
+    "scales, message",
+    [
+        ([], "one tensor per parameter"),
+        ([torch.ones(3, dtype=F64)], "does not broadcast"),
+        ([torch.ones(2, 2, dtype=F64)], "does not broadcast"),
+        ([torch.tensor([1.0, 0.0], dtype=F64)], "positive and finite"),
+        ([torch.tensor([1.0, math.inf], dtype=F64)], "positive and finite"),
+        ([torch.tensor([1.0, -2.0], dtype=F64)], "positive and finite"),
+    ],
+)
+def test_bad_scales_are_refused(scales, message):
+    w = torch.zeros(2, dtype=F64, requires_grad=True)
+    with pytest.raises(ValueError, match=message):
+        GuardedLBFGS(lambda: quadratic(w), [w], scales=scales)
