@@ -1,8 +1,9 @@
 """Smoke tests of ``benchmarks/heli_suite.py``: the whole suite end to end on tiny budgets.
 
 Flights are shortened to 200 steps (the ``max_steps`` env kwarg) so the weak baseline's evaluation flights and
-the full-flight detection stay cheap; SAC and PPO learn for a few hundred steps; PILCO runs only where
-``sb3_pilco.PILCO`` imports. The JSON fields, the figures and the generated ``results.md`` are checked.
+the full-flight detection stay cheap; SAC and PPO learn for a few hundred steps; PILCO learns for 40 steps
+(it needs no optional extra, so it always runs). The JSON fields, the figures and the generated ``results.md``
+are checked.
 """
 
 from __future__ import annotations
@@ -55,14 +56,6 @@ PILCO_TINY = json.dumps(
     {"n_initial_transitions": 20, "gp_train_iters": 5, "policy_opt_iters": 3, "horizon": 3, "max_reruns": 0}
 )
 CURVE_KEYS = {"env_steps", "episodes", "experience_s", "wall_s", "return_mean", "return_std", "length_mean"}
-
-
-def _pilco_available() -> bool:
-    try:
-        from sb3_pilco import PILCO  # noqa: F401
-    except Exception:  # noqa: BLE001 - any import failure means "not available yet"
-        return False
-    return True
 
 
 def _run(out: Path, *args: str) -> int:
@@ -242,8 +235,10 @@ def test_ray_backend_local_instance(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     assert record["status"] == "ok" and record["final_eval"]["survival"] == 1.0
 
 
-@pytest.mark.skipif(not _pilco_available(), reason="sb3_pilco.PILCO does not import yet")
 def test_pilco_tiny_budget_and_generalisation(tmp_path: Path) -> None:
+    """PILCO through the suite; it needs no optional extra, so a broken import fails here, never skips."""
+    from sb3_pilco import PILCO  # noqa: F401 - imported here so the weak, SAC and PPO tests do not depend on it
+
     rc = _run(
         tmp_path, "--algos", "pilco-linear", "--budget", "pilco=40", "--algo-kwargs", f"pilco={PILCO_TINY}"
     )

@@ -439,11 +439,26 @@ def test_render_without_mode_warns_and_returns_none():
         assert env.render() is None
 
 
+def _shown() -> np.ndarray:
+    """The pixels on the pygame display now, as an ``H x W x 3`` image (pygame stores them ``W x H``)."""
+    import pygame
+
+    return pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1)
+
+
 def test_render_human_shows_a_window():
-    pytest.importorskip("pygame")
+    """The window, titled after the env, shows the ``rgb_array`` frame of the same state; close ends it."""
+    pygame = pytest.importorskip("pygame")
     env = CartPoleSwingUpEnv(render_mode="human")
+    twin = CartPoleSwingUpEnv(render_mode="rgb_array")
     env.reset(seed=0)
+    twin.reset(seed=0)
+    np.testing.assert_array_equal(_shown(), twin.render())  # reset shows the start state
+    assert pygame.display.get_caption()[0] == "CartPoleSwingUp"
     assert env.step(np.array([1.0]))[0].shape == (4,)
+    twin.step(np.array([1.0]))
     assert env.render() is None
+    np.testing.assert_array_equal(_shown(), twin.render())
     env.close()
+    assert not pygame.display.get_init()
     env.close()

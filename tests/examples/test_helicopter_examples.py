@@ -3,18 +3,23 @@
 Each script runs as a user runs it, ``python examples/<name>.py``, in a subprocess with ``CI=1`` (tiny
 budgets: at most 2 trials, a 30-step GIF flight) from an empty working folder, with ``--out-dir`` pointing
 into ``tmp_path``. The tests check the files it writes and the summary it prints; each takes about 10 s.
+
+The run is seeded (MDP 0, seed 0) and PILCO gives the same result for the same seed
+(``tests/sb3_pilco/test_deterministic.py``), so the outcome is pinned, not bounded: a change of PILCO's
+defaults, of the smoke budget or of the simulator shows up here. ``demo.py`` is ``fly_helicopter.py`` with
+``max_trials=10``, which the smoke test caps at 2, so both scripts give this same outcome.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 import pytest
 
 import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
@@ -23,7 +28,20 @@ from sb3_pilco import PILCO
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SMOKE_MAX_TRIALS = 2  # fly_helicopter.main's trial cap in a smoke test
 SMOKE_GIF_STEPS = 30  # ... and the length of its GIF flight
+SMOKE_RANDOM_STEPS = 30  # the smoke budget's n_initial_transitions, flown with random actions first
+GIF_STRIDE, GIF_SIZE = 20, 240  # fly_helicopter.Args defaults: one frame every 20 steps, 240 x 240 pixels
+GIF_SEED_OFFSET = 1000  # the GIF flight's env seed is the run's seed + 1000 (fly_helicopter.fly_and_render)
 CONTROL_PERIOD_S = 0.1
+#: the smoke run's outcome: both trials crash (after 7 and 20 steps), so no full flight, and the GIF
+#: flight of the final policy crashes after 18 steps
+SMOKE_TRIAL_LENGTHS = [7, 20]
+SMOKE_LAST_RETURN = -10457968.461763963
+SMOKE_GIF_FLIGHT_STEPS = 18
+SMOKE_GIF_FLIGHT_RETURN = -10461401.150643632
+#: relative tolerance of the pinned returns: float64 sums of rewards of order 1e7, which another CPU or BLAS
+#: may round differently; a crash one step earlier or later moves a return by the crash penalty per step,
+#: P ≈ 1749 (spec §6), i.e. by 1.7e-4 relative
+RETURN_RTOL = 1e-9
 SUMMARY_KEYS = {
     "mdp",
     "seed",
@@ -65,49 +83,70 @@ def run_example(script: str, *args: str, cwd: Path) -> subprocess.CompletedProce
     return result
 
 
+def fly_gif_flight(model: PILCO, max_steps: int) -> tuple[int, float]:
+    """Fly ``model`` as the GIF flight does (MDP 0, env seed 0 + 1000, deterministic): (steps, return)."""
+    env = gym.make("HeliCompetition-v0", mdp=0)
+    try:
+        obs, _ = env.reset(seed=GIF_SEED_OFFSET)
+        total, steps = 0.0, 0
+        for _ in range(max_steps):
+            action, _ = model.predict(obs, deterministic=True)
+            assert env.action_space.contains(action)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            steps += 1
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    return steps, total
+
+
 def check_outputs(folder: Path, stdout: str) -> dict:
     """Check what ``fly_helicopter.main`` writes to ``folder`` (= ``<out_dir>/mdp0``) and prints."""
+    from PIL import Image  # the render extra, which writing the GIF needs
+
     summary = json.loads((folder / "summary.json").read_text())
     missing = SUMMARY_KEYS - set(summary)
     assert not missing, f"summary.json lacks {sorted(missing)}"
     assert summary["mdp"] == 0 and summary["seed"] == 0
+    assert summary["policy"] == "MlpPolicy" and summary["cost"] == "reward_model"
 
-    # the smoke test caps the trials; the summary agrees with itself
-    trials = summary["trial_lengths"]
-    assert 1 <= summary["trials"] <= SMOKE_MAX_TRIALS
-    assert len(trials) == summary["trials"]
-    assert all(length >= 1 for length in trials)
-    assert summary["last_flight_steps"] == trials[-1]
-    assert summary["env_steps"] > sum(trials)  # the random flights come first
-    assert summary["experience_s"] == pytest.approx(summary["env_steps"] * CONTROL_PERIOD_S)
-    assert 0 < summary["dataset_size"] <= summary["env_steps"]
-    assert np.isfinite(summary["return"])
-    assert isinstance(summary["solved"], bool)
+    # the pinned outcome: the random flights, then the trial cap with no full flight
+    env_steps = SMOKE_RANDOM_STEPS + sum(SMOKE_TRIAL_LENGTHS)
+    assert summary["solved"] is False
+    assert summary["trials"] == SMOKE_MAX_TRIALS == len(SMOKE_TRIAL_LENGTHS)
+    assert summary["trial_lengths"] == SMOKE_TRIAL_LENGTHS
+    assert summary["last_flight_steps"] == SMOKE_TRIAL_LENGTHS[-1]
+    assert summary["env_steps"] == env_steps
+    assert summary["dataset_size"] == env_steps  # this small budget keeps every transition
+    assert summary["experience_s"] == pytest.approx(env_steps * CONTROL_PERIOD_S)
+    assert summary["experience_before_success_s"] == summary["experience_s"]  # no success: all of it
+    assert summary["return"] == pytest.approx(SMOKE_LAST_RETURN, rel=RETURN_RTOL)
 
-    # the GIF of the final policy's (short) flight
+    # the GIF of the final policy's (short) flight: a frame every GIF_STRIDE steps and one of the end
     gif = folder / "flight.gif"
     assert Path(summary["gif"]) == gif
-    assert gif.read_bytes()[:4] == b"GIF8"
-    assert 1 <= summary["gif_flight_steps"] <= SMOKE_GIF_STEPS
+    assert summary["gif_flight_steps"] == SMOKE_GIF_FLIGHT_STEPS
+    assert summary["gif_flight_return"] == pytest.approx(SMOKE_GIF_FLIGHT_RETURN, rel=RETURN_RTOL)
+    with Image.open(gif) as image:
+        assert image.format == "GIF" and image.size == (GIF_SIZE, GIF_SIZE)
+        assert image.n_frames == math.ceil(SMOKE_GIF_FLIGHT_STEPS / GIF_STRIDE) + 1
 
     # TensorBoard logs
     assert list((folder / "tb").rglob("events.out.tfevents.*"))
 
-    # the saved model loads and flies the helicopter
-    model = PILCO.load(folder / "model.zip")
-    env = gym.make("HeliCompetition-v0", mdp=0)
-    try:
-        obs, _ = env.reset(seed=0)
-        action, _ = model.predict(obs, deterministic=True)
-        assert env.action_space.contains(action)
-    finally:
-        env.close()
+    # the saved model is the final policy: flown again, it repeats the GIF flight
+    steps, total = fly_gif_flight(PILCO.load(folder / "model.zip"), SMOKE_GIF_STEPS)
+    assert steps == summary["gif_flight_steps"]
+    assert total == pytest.approx(summary["gif_flight_return"], rel=RETURN_RTOL)
 
     # the printed summary line
     assert (
-        f"MDP 0: no full flight within {SMOKE_MAX_TRIALS} trials" in stdout or "MDP 0: first full" in stdout
-    )
-    assert str(folder / "model.zip") in stdout
+        f"MDP 0: no full flight within {SMOKE_MAX_TRIALS} trials after {SMOKE_MAX_TRIALS} trials, "
+        f"{env_steps * CONTROL_PERIOD_S:.1f} s of real experience ({env_steps} steps)"
+    ) in stdout
+    assert f"({SMOKE_TRIAL_LENGTHS[-1]} steps). Model: {folder / 'model.zip'}" in stdout
     return summary
 
 

@@ -45,6 +45,17 @@ def _draw(state: dict, **changes) -> np.ndarray:
     return draw_frame(args["world_pos"], args["world_vel"], args["quat_xyzw"], args["action"], args["cost"])
 
 
+#: brightest level counted as ink (the axes, labels and needles are drawn in (25, 25, 25)) and darkest level
+#: counted as background ((250, 250, 250)); a drawn frame has both, even at 64 x 64 after the supersampling
+INK_MAX, BACKGROUND_MIN = 60, 240
+
+
+def _assert_drawn(image: np.ndarray) -> None:
+    """Assert ``image`` shows a drawing: dark ink on a light background, not one flat colour."""
+    assert int(image.max(axis=2).min()) <= INK_MAX, "no ink: nothing is drawn"
+    assert int(image.min(axis=2).max()) >= BACKGROUND_MIN, "no light background"
+
+
 # --- geometry ----------------------------------------------------------------------------------------
 
 
@@ -84,6 +95,7 @@ def test_frame_shape_dtype_and_default_size(state: dict) -> None:
     assert image.shape == (480, 480, 3)
     assert image.dtype == np.uint8
     assert image.flags.writeable
+    _assert_drawn(image)
 
 
 @pytest.mark.parametrize(("width", "height"), [(480, 480), (640, 360), (200, 300), (64, 64)])
@@ -99,6 +111,7 @@ def test_width_and_height_are_honoured(state: dict, width: int, height: int) -> 
     )
     assert image.shape == (height, width, 3)
     assert image.dtype == np.uint8
+    _assert_drawn(image)
 
 
 def test_frame_is_deterministic(state: dict) -> None:
@@ -153,6 +166,7 @@ def test_scene_extent_grows_in_steps() -> None:
 
 
 def test_non_finite_input_still_draws(state: dict) -> None:
+    """A NaN entry is drawn as 0 and +inf as 1e6 (``_as_vector``): the frame of those finite values."""
     image = _draw(
         state,
         world_pos=np.array([np.nan, 1.0, 0.0]),
@@ -160,6 +174,11 @@ def test_non_finite_input_still_draws(state: dict) -> None:
         cost=float("inf"),
     )
     assert image.shape == (480, 480, 3)
+    _assert_drawn(image)
+    finite = _draw(
+        state, world_pos=np.array([0.0, 1.0, 0.0]), world_vel=np.array([1e6, 0.0, 0.0]), cost=float("inf")
+    )
+    np.testing.assert_array_equal(image, finite)
 
 
 @pytest.mark.parametrize(
@@ -244,22 +263,71 @@ def dummy_video(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
 
 
+#: colours of the halves of :func:`_halves_frame`
+LEFT_COLOUR, RIGHT_COLOUR = (200, 10, 10), (10, 10, 200)
+#: levels by which pygame's ``smoothscale`` may round a flat colour (it gives 199 for 200)
+SCALE_ATOL = 2
+
+
+def _halves_frame(height: int, width: int) -> np.ndarray:
+    """A frame whose left half is :data:`LEFT_COLOUR` and right half :data:`RIGHT_COLOUR`."""
+    frame = np.empty((height, width, 3), dtype=np.uint8)
+    frame[:, : width // 2] = LEFT_COLOUR
+    frame[:, width // 2 :] = RIGHT_COLOUR
+    return frame
+
+
+def _shown() -> np.ndarray:
+    """The pixels on the pygame display now, as an ``H x W x 3`` image (pygame stores them ``W x H``)."""
+    import pygame
+
+    return pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1)
+
+
 @pytest.mark.usefixtures("dummy_video")
 def test_human_window_shows_frames_and_closes_idempotently(state: dict) -> None:
+    import pygame
+
     from heli_gym.rendering.window import HumanWindow
 
     window = HumanWindow(320, 240, fps=0)
     try:
-        assert window.is_open
-        window.show(_draw(state))  # another size: scaled to the window
-        window.show(np.zeros((240, 320, 3), dtype=np.uint8))
+        assert window.is_open and pygame.display.get_caption()[0] == "HeliCompetition"
+        frame = _draw(state)[:240, :320]  # the window's size: shown pixel for pixel
+        window.show(frame)
+        np.testing.assert_array_equal(_shown(), frame)
+        window.show(_halves_frame(480, 480))  # another size: scaled to the window, so each half stays put
+        shown = _shown().astype(int)
+        assert shown.shape == (240, 320, 3)
+        half = (240, 150, 3)  # each half, less 10 columns on either side of the seam
+        np.testing.assert_allclose(shown[:, :150], np.broadcast_to(LEFT_COLOUR, half), atol=SCALE_ATOL)
+        np.testing.assert_allclose(shown[:, 170:], np.broadcast_to(RIGHT_COLOUR, half), atol=SCALE_ATOL)
         with pytest.raises(ValueError, match="shape"):
             window.show(np.zeros((240, 320), dtype=np.uint8))
     finally:
         window.close()
+    assert not window.is_open and not pygame.display.get_init()
     window.close()
     assert not window.is_open
-    window.show(np.zeros((240, 320, 3), dtype=np.uint8))  # closed: ignored
+    window.show(np.zeros((240, 320, 3), dtype=np.uint8))  # closed: ignored, no display reopened
+    assert not pygame.display.get_init()
+
+
+@pytest.mark.usefixtures("dummy_video")
+def test_human_window_closes_when_the_user_closes_it() -> None:
+    """A window-close event (pygame.QUIT) ends the window, and the display, at the next ``show``."""
+    import pygame
+
+    from heli_gym.rendering.window import HumanWindow
+
+    window = HumanWindow(64, 64, fps=0)
+    try:
+        window.show(_halves_frame(64, 64))
+        pygame.event.post(pygame.event.Event(pygame.QUIT))
+        window.show(np.zeros((64, 64, 3), dtype=np.uint8))
+        assert not window.is_open and not pygame.display.get_init()
+    finally:
+        window.close()
 
 
 @pytest.mark.usefixtures("dummy_video")
@@ -295,11 +363,26 @@ def test_env_render_rgb_array_changes_with_the_state() -> None:
 
 @pytest.mark.usefixtures("dummy_video")
 def test_env_render_human_opens_a_window() -> None:
+    """``reset`` and ``step`` show, in a window, the frame that ``rgb_array`` returns for the same state."""
+    import pygame
+
     import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
 
     env = gym.make("HeliCompetition-v0", render_mode="human")
+    twin = gym.make("HeliCompetition-v0", render_mode="rgb_array")
     try:
         env.reset(seed=0)
-        env.step(np.zeros(4))
+        twin.reset(seed=0)
+        assert pygame.display.get_caption()[0] == "HeliCompetition"
+        first = twin.render()
+        np.testing.assert_array_equal(_shown(), first)
+        action = np.array([0.3, -0.2, 0.1, 0.5])
+        env.step(action)
+        twin.step(action)
+        later = twin.render()
+        assert not np.array_equal(later, first)
+        np.testing.assert_array_equal(_shown(), later)
     finally:
         env.close()
+        twin.close()
+    assert not pygame.display.get_init()

@@ -3,7 +3,8 @@
 A concrete test class inherits a mixin and implements the factory (``make_controller`` / ``make_cost``);
 the mixin supplies the tests every implementation must pass: shapes, float64 parameters, symmetric PSD
 covariance, Monte-Carlo agreement (to ``approx_atol`` where the block is approximate), point-mass
-consistency, batch = stack, gradcheck, bounds, save/load via ``init_kwargs``. A check that does not apply
+consistency, batch = stack, the ``moments_fn`` block (equal to ``moments``, fresh after a parameter change,
+and against Monte Carlo), gradcheck, bounds, save/load via ``init_kwargs``. A check that does not apply
 (no bounds; approximate moments without a stated tolerance) is reported as skipped, never passed silently.
 """
 
@@ -109,19 +110,29 @@ class ControllerContract:
         jac = torch.autograd.functional.jacobian(lambda s: ctrl(s), x)
         torch.testing.assert_close(out.cross, jac.T, rtol=0, atol=max(self.point_atol, 1e-10))
 
-    def test_moments_match_monte_carlo(self) -> None:
+    def _assert_matches_monte_carlo(
+        self,
+        ctrl: Controller,
+        out: GaussianMoments,
+        mean: torch.Tensor,
+        cov: torch.Tensor,
+        generator: torch.Generator,
+    ) -> None:
+        """Assert ``out`` (less the policy jitter) agrees with samples ``ctrl(x)``, ``x ~ N(mean, cov)``."""
         atol = _monte_carlo_atol(self)
-        gen = torch.Generator().manual_seed(2)
-        ctrl = self._controller()
-        mean, cov = random_gaussian(self.state_dim, gen)
-        out = ctrl.moments(mean, cov)
         out = GaussianMoments(
             out.mean, out.cov - self.cov_jitter * torch.eye(self.action_dim, dtype=torch.float64), out.cross
         )
-        x = sample_gaussian(mean, cov, N_MC, gen)
+        x = sample_gaussian(mean, cov, N_MC, generator)
         with torch.no_grad():
             y = ctrl(x)
         assert_moments_close(out, x, y, cov, atol=atol)
+
+    def test_moments_match_monte_carlo(self) -> None:
+        gen = torch.Generator().manual_seed(2)
+        ctrl = self._controller()
+        mean, cov = random_gaussian(self.state_dim, gen)
+        self._assert_matches_monte_carlo(ctrl, ctrl.moments(mean, cov), mean, cov, gen)
 
     def test_batch_equals_stack(self) -> None:
         ctrl = self._controller()
@@ -133,10 +144,43 @@ class ControllerContract:
         )
         assert_moments_equal(batched, stacked)
 
+    def _change_parameters(self, ctrl: Controller) -> None:
+        """Set every parameter of ``ctrl``, in place, to another seeded controller's (an optimiser step).
+
+        The new values come from the same factory, so the Monte-Carlo tolerances stated for the class hold.
+        """
+        ctrl.load_state_dict(self._controller(seed=1).state_dict())
+
     def test_moments_fn_equals_moments(self) -> None:
+        """The block equals ``moments`` at every input it is reused for, and again after a parameter change.
+
+        ``Controller.moments_fn``: "call it again after the parameters change", so the block formed after
+        the change must give the new moments (nothing cached across calls); what the block formed before
+        the change gives afterwards is not promised, and not checked.
+        """
         ctrl = self._controller()
-        mean, cov = random_gaussian(self.state_dim, torch.Generator().manual_seed(4))
-        assert_moments_equal(ctrl.moments_fn()(mean, cov), ctrl.moments(mean, cov), rtol=0, atol=0)
+        gen = torch.Generator().manual_seed(4)
+        inputs = [random_gaussian(self.state_dim, gen) for _ in range(2)]  # one block, two time steps
+        block = ctrl.moments_fn()
+        before = [ctrl.moments(mean, cov) for mean, cov in inputs]
+        for (mean, cov), expected in zip(inputs, before, strict=True):
+            assert_moments_equal(block(mean, cov), expected, rtol=0, atol=0)
+        self._change_parameters(ctrl)
+        block = ctrl.moments_fn()
+        for (mean, cov), old in zip(inputs, before, strict=True):
+            new = ctrl.moments(mean, cov)
+            assert not torch.allclose(new.mean, old.mean), "the parameter change must move the moments"
+            assert_moments_equal(block(mean, cov), new, rtol=0, atol=0)
+
+    def test_moments_fn_matches_monte_carlo(self) -> None:
+        """The block formed after a parameter change agrees with Monte Carlo of ``forward`` (independent of
+        ``moments``, which the block could otherwise share a mistake with)."""
+        ctrl = self._controller()
+        ctrl.moments_fn()  # a block of the old parameters, discarded as the docstring says
+        self._change_parameters(ctrl)
+        gen = torch.Generator().manual_seed(6)
+        mean, cov = random_gaussian(self.state_dim, gen)
+        self._assert_matches_monte_carlo(ctrl, ctrl.moments_fn()(mean, cov), mean, cov, gen)
 
     def test_gradcheck_parameters_and_input(self) -> None:
         ctrl = self._controller()

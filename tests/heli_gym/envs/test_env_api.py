@@ -205,26 +205,44 @@ def test_render_without_mode_warns() -> None:
         assert env.render() is None
 
 
+def _shown() -> np.ndarray:
+    """The pixels on the pygame display now, as an ``H x W x 3`` image (pygame stores them ``W x H``)."""
+    import pygame
+
+    return pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1)
+
+
 def test_render_rgb_array() -> None:
+    """A drawn 480 x 480 frame of the current state: the same until a step, different after it."""
     pytest.importorskip("PIL")  # the optional render extra; heli_gym.rendering itself imports without it
     env = HeliCompetitionEnv(render_mode="rgb_array")
     obs, _ = env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (480, 480, 3) and frame.dtype == np.uint8
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 1  # not one flat colour
+    np.testing.assert_array_equal(env.render(), frame)  # rendering does not change the state
     env.step(weak_baseline(obs))
-    assert env.render().shape == (480, 480, 3)
+    later = env.render()
+    assert later.shape == (480, 480, 3) and not np.array_equal(later, frame)
     env.close()
 
 
 def test_render_human_headless() -> None:
-    pytest.importorskip("pygame")  # the optional render extra
+    """The window shows the ``rgb_array`` frame of the same state; pickling leaves the window behind."""
+    pygame = pytest.importorskip("pygame")  # the optional render extra
     env = HeliCompetitionEnv(render_mode="human")
+    twin = HeliCompetitionEnv(render_mode="rgb_array")
     obs, _ = env.reset(seed=0)
+    twin.reset(seed=0)
     env.step(weak_baseline(obs))
+    twin.step(weak_baseline(obs))
     assert env.render() is None
+    np.testing.assert_array_equal(_shown(), twin.render())
     clone = pickle.loads(pickle.dumps(env))  # the window is not pickled
     clone.close()
+    assert pygame.display.get_init()  # closing the clone leaves the env's window open
     env.close()
+    assert not pygame.display.get_init()
     env.close()
 
 

@@ -9,6 +9,7 @@ import torch
 from conftest import smooth_function
 
 from sb3_pilco.common.numerics import numerics
+from sb3_pilco.common.warnings import PILCONumericalWarning
 from sb3_pilco.models import DynamicsGP, SparseDynamicsGP, se_ard_kernel, train_gp
 
 DTYPE = torch.float64
@@ -149,7 +150,12 @@ def test_snr_retrain_keeps_shared_inducing(generator):
     sparse = SparseDynamicsGP(
         x, smooth_function(x), num_inducing=30, generator=torch.Generator().manual_seed(0)
     )
-    with pytest.warns(Warning):
+    # noise-free targets: the SNR control must add noise (and say so) for every output
+    with pytest.warns(PILCONumericalWarning, match=r"SNR \S+ > 500; added noise") as record:
         report = train_gp(sparse, max_iter=40, generator=generator)
-    assert bool((report.snr <= 500).all()) and report.noise_added.any()
+    noise_warnings = [
+        w for w in record if issubclass(w.category, PILCONumericalWarning) and "added noise" in str(w.message)
+    ]
+    assert len(noise_warnings) == sparse.num_outputs  # one per output
+    assert bool((report.snr <= 500).all()) and report.noise_added.all()
     assert sparse.num_inducing == 30 and math.isfinite(float(report.nlml.sum()))
