@@ -4,9 +4,11 @@ Usage::
 
     python benchmarks/planning_table.py benchmarks/results/planning/*.json
 
-Two tables: the cost of one evaluation (forming the problem, J, J + ∇J, the kernel benchmark's case of the
-same size and their ratio, and the profile split), and the optimisations (evaluations, J at the start and at
-the end, and the evaluations the run needed to reach 90 % and 99 % of its improvement).
+Up to three tables: the cost of one evaluation (forming the problem, J, J + ∇J, the kernel benchmark's case
+of the same size and their ratio, and the profile split); the optimisations (evaluations, J at the start and
+at the end, and the evaluations the run needed to reach 90 % and 99 % of its improvement); and, for records
+of ``--variant`` runs, each variant against the first one (``--reference`` names another): its evaluations
+to the reference's final J, and its wall time as a ratio to the reference's in the same round.
 """
 
 from __future__ import annotations
@@ -75,9 +77,50 @@ def optimisation_table(records: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def variants_table(records: list[dict[str, Any]], reference: str | None = None) -> str:
+    """Per variant of each record (medians over its rounds): J, evaluations, and the ratios to ``reference``.
+
+    ``to reference J`` counts the evaluations until the variant's best J is at or below the reference's final
+    (best) J of the same round; ``wall / reference`` divides the wall times of the same round, so both ran on
+    the same inputs under the same load.
+    """
+    lines = [
+        "| trial | H | variant | settings | rounds | evaluations | J best | to reference J | wall [s] "
+        "| wall / reference | steal |",
+        "|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in records:
+        variants = r.get("variants") or {}
+        if not variants:
+            continue
+        ref_name = reference if reference is not None else next(iter(variants))
+        ref_runs = variants[ref_name]
+        for name, runs in variants.items():
+            to_ref = [
+                evaluations_to(o["values"], ref["best_J"]) for o, ref in zip(runs, ref_runs, strict=True)
+            ]
+            ratios = [o["seconds"] / ref["seconds"] for o, ref in zip(runs, ref_runs, strict=True)]
+            reached = [n for n in to_ref if n is not None]
+            to_ref_text = (
+                f"{int(np.median(reached))}"
+                if len(reached) == len(to_ref)
+                else f"not reached in {len(to_ref) - len(reached)} of {len(to_ref)}"
+            )
+            settings = json.dumps(runs[0]["settings"], sort_keys=True)
+            lines.append(
+                f"| {r['trial']} | {r['H']} | {name} | `{settings}` | {len(runs)} "
+                f"| {np.median([o['evaluations'] for o in runs]):.0f} "
+                f"| {np.median([o['best_J'] for o in runs]):.4f} | {to_ref_text} "
+                f"| {np.median([o['seconds'] for o in runs]):.0f} | {np.median(ratios):.2f} "
+                f"| {100 * (r['cpu_steal'] or 0):.1f} % |"
+            )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("files", type=Path, nargs="+")
+    parser.add_argument("--reference", help="the variant the others are compared with (default: the first)")
     args = parser.parse_args(argv)
     records = [r for f in args.files for r in json.loads(f.read_text())]
     commits = sorted({r["commit"][:7] for r in records})
@@ -86,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     if any(r.get("optimisations") for r in records):
         print()
         print(optimisation_table([r for r in records if r.get("optimisations")]))
+    if any(r.get("variants") for r in records):
+        print()
+        print(variants_table(records, args.reference))
     return 0
 
 

@@ -87,3 +87,47 @@ def test_checkpoints_of_another_run_are_refused(run, tmp_path):
     other.save(tmp_path / "pilco_3_trials.zip")
     with pytest.raises(ValueError, match="not one optimisation apart"):
         bench.load_problem_state(tmp_path, 3)
+
+
+def _variant(settings, seconds, values):
+    return {
+        "settings": settings,
+        "seconds": seconds,
+        "evaluations": len(values),
+        "best_J": min(values),
+        "values": values,
+    }
+
+
+def test_variants_table_counts_evaluations_to_the_reference_j_and_time_ratios():
+    from benchmarks import planning_table
+
+    record = {
+        "trial": 7,
+        "H": 60,
+        "cpu_steal": 0.1,
+        "variants": {
+            "old": [
+                _variant({"a": 1}, 100.0, [-1.0, -2.0, -3.0, -4.0]),
+                _variant({"a": 1}, 120.0, [-1.0, -4.0]),
+            ],
+            "new": [_variant({}, 25.0, [-1.0, -3.5, -4.5]), _variant({}, 60.0, [-1.0, -3.0, -3.9])],
+        },
+    }
+    rows = planning_table.variants_table([record]).splitlines()[2:]
+    assert rows[0].split("|")[3:12] == [
+        " old ",
+        ' `{"a": 1}` ',
+        " 2 ",
+        " 3 ",
+        " -4.0000 ",
+        " 3 ",
+        " 110 ",
+        " 1.00 ",
+        " 10.0 % ",
+    ]
+    new = rows[1].split("|")
+    assert new[8] == " not reached in 1 of 2 "  # round 2: -3.9 never reaches -4.0
+    assert new[10] == " 0.38 "  # median of 25/100 and 60/120
+    by_new = planning_table.variants_table([record], reference="new").splitlines()[2:]
+    assert by_new[0].split("|")[8] == " not reached in 1 of 2 "  # old never reaches new's -4.5 of round 1
