@@ -147,8 +147,7 @@ def time_kernel(batch: int, steps: int, parallel: bool = False) -> Timing:
     def call(actions: np.ndarray) -> np.ndarray:
         kernel(
             state.values, state.n, state.crashed, actions, eps, sim.wind_kind, sim.wind_coef,
-            sim._wind_memo.table, sim._wind_slot, sim._params_vec, sim.max_steps, sim.check_altitude,
-            sim.clip_obs, out,
+            sim._wind_memo.table, sim._wind_slot, sim._params_vec, sim.check_altitude, sim.clip_obs, out,
         )  # fmt: skip
         return out[:, :12]
 

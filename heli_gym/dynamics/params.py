@@ -53,7 +53,6 @@ class HeliParams:
     :param min_qw: crash when |qw| drops below cos 15° [-] [SRC].
     :param dt: Euler sub-step [s] [SRC].
     :param substeps: Euler sub-steps per control step (10, so the control period is 0.1 s) [SRC].
-    :param episode_steps: control steps of a full episode, N_MAX (6000 = 10 simulated minutes) [SRC].
     """
 
     drag_u: float = 0.18
@@ -87,7 +86,6 @@ class HeliParams:
     min_qw: float = 0.9659258262890683
     dt: float = 0.01
     substeps: int = 10
-    episode_steps: int = 6000
 
     @property
     def noise_gain(self) -> float:

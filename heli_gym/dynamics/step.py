@@ -253,7 +253,6 @@ def step_kernel(
     wind_table: np.ndarray,
     wind_slot: np.ndarray,
     p: np.ndarray,
-    max_steps: int,
     check_altitude: bool,
     clip_obs: bool,
     out: np.ndarray,
@@ -278,8 +277,6 @@ def step_kernel(
         (:class:`~heli_gym.dynamics.wind.WindMemo`), filled in place; ``T = 0`` for none.
     :param wind_slot: ``(B,)`` int64 row of ``wind_table`` for each helicopter, −1 for none.
     :param p: the packed parameter vector of :func:`~heli_gym.dynamics.params.params_vector`.
-    :param max_steps: episode length N_MAX (6000); not read by the physics (the episode end and the reward are
-        the task's), kept in the signature for the existing callers.
     :param check_altitude: also crash on |D| > 20 (off in the competition).
     :param clip_obs: clip the observation (on in the competition).
     :param out: ``(B, OUT_SIZE)`` float64, written: observation, wind, state copy (the reward columns are left
@@ -309,7 +306,6 @@ def step_kernel_parallel(
     wind_table: np.ndarray,
     wind_slot: np.ndarray,
     p: np.ndarray,
-    max_steps: int,
     check_altitude: bool,
     clip_obs: bool,
     out: np.ndarray,

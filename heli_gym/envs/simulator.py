@@ -86,8 +86,8 @@ def step_and_reward(
     :return: −1, or the first row whose action is not finite (then nothing is changed).
     """
     bad = step_kernel(
-        values, n, crashed, action, eps, wind_kind, wind_coef, wind_table, wind_slot, p, max_steps,
-        check_altitude, clip_obs, out,
+        values, n, crashed, action, eps, wind_kind, wind_coef, wind_table, wind_slot, p, check_altitude,
+        clip_obs, out,
     )  # fmt: skip
     if bad < 0:
         write_rewards(values, n, crashed, max_steps, penalty_per_step, out)
@@ -353,8 +353,7 @@ class HeliBatch:
         # cache), so it is one call and the reward another (the extra call is nothing next to a large B).
         step_kernel_parallel(
             state.values, state.n, state.crashed, actions, eps, self.wind_kind, self.wind_coef,
-            self._wind_memo.table, self._wind_slot, self._params_vec, self.max_steps, self.check_altitude,
-            self.clip_obs, out,
+            self._wind_memo.table, self._wind_slot, self._params_vec, self.check_altitude, self.clip_obs, out,
         )  # fmt: skip
         write_rewards(state.values, state.n, state.crashed, self.max_steps, self._penalty_per_step, out)
         return out

@@ -69,9 +69,11 @@ def test_fused_step_equals_physics_then_reward() -> None:
     start = _random_rows(rng, batch)
     fused, split = start.copy(), start.copy()
     out_fused, out_split = np.full((batch, OUT_SIZE), np.nan), np.full((batch, OUT_SIZE), np.nan)
-    args = (actions, eps, kinds, coefs, memo.table, slots, p, 6000, False, True)
-    assert step_and_reward(fused.values, fused.n, fused.crashed, *args, penalty, out_fused) == -1
-    assert step_kernel(split.values, split.n, split.crashed, *args, out_split) == -1
+    args = (actions, eps, kinds, coefs, memo.table, slots, p)
+    flags = (False, True)  # check_altitude, clip_obs
+    fused_args = (*args, 6000, *flags, penalty, out_fused)  # + max_steps and the penalty
+    assert step_and_reward(fused.values, fused.n, fused.crashed, *fused_args) == -1
+    assert step_kernel(split.values, split.n, split.crashed, *args, *flags, out_split) == -1
     write_rewards(split.values, split.n, split.crashed, 6000, penalty, out_split)
     np.testing.assert_array_equal(out_fused, out_split)
     np.testing.assert_array_equal(fused.values, split.values)
