@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import abc
-import importlib
 from typing import Any
 
 import torch
@@ -48,7 +47,11 @@ class Controller(nn.Module, abc.ABC):
 
     @abc.abstractmethod
     def init_kwargs(self) -> dict[str, Any]:
-        """Constructor keyword arguments (plain Python values) that rebuild this controller."""
+        """Constructor keyword arguments that rebuild this controller's architecture.
+
+        Plain Python values; a wrapper's inner controller is a copy (so the rebuilt wrapper shares no
+        parameters with this one).
+        """
 
     def moments_fn(self) -> Block:
         """A block equal to :meth:`moments`, with the work that depends only on the parameters done now.
@@ -71,28 +74,6 @@ class Controller(nn.Module, abc.ABC):
         """
         return {}
 
-    def spec(self) -> dict[str, Any]:
-        """``{"class": "module:QualName", "kwargs": init_kwargs()}``, see :func:`controller_from_spec`."""
-        cls = type(self)
-        return {"class": f"{cls.__module__}:{cls.__qualname__}", "kwargs": self.init_kwargs()}
-
     def extra_repr(self) -> str:
         """Dimensions, for ``repr``."""
         return f"state_dim={self.state_dim}, action_dim={self.action_dim}"
-
-
-def controller_from_spec(spec: dict[str, Any]) -> Controller:
-    """Rebuild a controller (with freshly initialised parameters) from :meth:`Controller.spec`.
-
-    :raises ValueError: if the spec does not name a :class:`Controller` subclass.
-    """
-    try:
-        module_name, qualname = spec["class"].split(":")
-        obj: Any = importlib.import_module(module_name)
-        for part in qualname.split("."):
-            obj = getattr(obj, part)
-    except (KeyError, ValueError, ImportError, AttributeError) as err:
-        raise ValueError(f"cannot resolve the controller class of spec {spec!r}") from err
-    if not (isinstance(obj, type) and issubclass(obj, Controller)):
-        raise ValueError(f"{spec['class']} is not a Controller subclass")
-    return obj(**spec.get("kwargs", {}))

@@ -5,12 +5,13 @@ Sources: pilco-matlab ``control/conCat.m`` with ``util/gSat.m``; ``pilco_math.md
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import torch
 
 from sb3_pilco.common.numerics import DTYPE
-from sb3_pilco.controllers.base import Controller, controller_from_spec
+from sb3_pilco.controllers.base import Controller
 from sb3_pilco.moment_matching.compose import Block
 from sb3_pilco.moment_matching.squash import sin_squash, sin_squash_moments
 from sb3_pilco.moment_matching.types import GaussianMoments
@@ -26,7 +27,7 @@ class SquashedController(Controller):
     :func:`~sb3_pilco.moment_matching.sin_squash_moments` with scale ``h``, shifted by ``c``, with
     ``cross = V_π V_σ`` (exact when the inner controller is linear).
 
-    :param controller: the unsquashed :class:`Controller`, or its :meth:`Controller.spec` dict.
+    :param controller: the unsquashed :class:`Controller`.
     :param low: ``(U,)`` lower action bounds.
     :param high: ``(U,)`` upper action bounds (> low).
     :param trapezoid: gSat (True) or gSin (False).
@@ -36,23 +37,22 @@ class SquashedController(Controller):
     low: torch.Tensor
     high: torch.Tensor
 
-    def __init__(
-        self, controller: Controller | dict[str, Any], low: Any, high: Any, trapezoid: bool = True
-    ) -> None:
-        inner = controller_from_spec(controller) if isinstance(controller, dict) else controller
-        if not isinstance(inner, Controller):
-            raise TypeError(f"controller must be a Controller or its spec, got {type(controller).__name__}")
-        super().__init__(inner.state_dim, inner.action_dim)
+    def __init__(self, controller: Controller, low: Any, high: Any, trapezoid: bool = True) -> None:
+        if not isinstance(controller, Controller):
+            raise TypeError(f"controller must be a Controller, got {type(controller).__name__}")
+        super().__init__(controller.state_dim, controller.action_dim)
         low_t = torch.as_tensor(low, dtype=DTYPE).clone()
         high_t = torch.as_tensor(high, dtype=DTYPE).clone()
         for name, bound in (("low", low_t), ("high", high_t)):
-            if bound.shape != (inner.action_dim,):
-                raise ValueError(f"{name} must have shape ({inner.action_dim},), got {tuple(bound.shape)}")
+            if bound.shape != (controller.action_dim,):
+                raise ValueError(
+                    f"{name} must have shape ({controller.action_dim},), got {tuple(bound.shape)}"
+                )
             if not bool(torch.isfinite(bound).all()):
                 raise ValueError(f"{name} must be finite")
         if not bool((high_t > low_t).all()):
             raise ValueError("high must be > low in every action dimension")
-        self.controller = inner
+        self.controller = controller
         self.trapezoid = bool(trapezoid)
         self.register_buffer("low", low_t)
         self.register_buffer("high", high_t)
@@ -92,9 +92,13 @@ class SquashedController(Controller):
         return {f"controller.{k}": v for k, v in self.controller.parameter_scales(input_scale).items()}
 
     def init_kwargs(self) -> dict[str, Any]:
-        """Constructor arguments (plain Python values); see :meth:`Controller.init_kwargs`."""
+        """Constructor arguments: a copy of the inner controller, and the bounds as plain lists.
+
+        The copy keeps a rebuilt controller from sharing parameters with this one; see
+        :meth:`Controller.init_kwargs`.
+        """
         return {
-            "controller": self.controller.spec(),
+            "controller": copy.deepcopy(self.controller),
             "low": self.low.tolist(),
             "high": self.high.tolist(),
             "trapezoid": self.trapezoid,

@@ -29,6 +29,12 @@ N_MC = 100_000
 EXACT_ATOL = 1e-12
 
 
+def _architecture(ctrl: Controller) -> tuple[type, dict]:
+    """``(class, init_kwargs)`` with every nested controller (a wrapper's inner one) expanded the same way."""
+    kwargs = {k: _architecture(v) if isinstance(v, Controller) else v for k, v in ctrl.init_kwargs().items()}
+    return type(ctrl), kwargs
+
+
 def _monte_carlo_atol(case: ControllerContract | CostContract) -> float:
     """The ``atol`` of the Monte-Carlo check of ``case``; skips the test when an approximation has none."""
     if case.moments_exact:
@@ -202,7 +208,9 @@ class ControllerContract:
         clone.load_state_dict(ctrl.state_dict())
         x = torch.randn(6, self.state_dim, dtype=torch.float64)
         torch.testing.assert_close(clone(x), ctrl(x), rtol=0, atol=0)
-        assert clone.init_kwargs() == ctrl.init_kwargs()
+        assert _architecture(clone) == _architecture(ctrl)
+        own = {id(p) for p in ctrl.parameters()}
+        assert not any(id(p) in own for p in clone.parameters())  # a rebuild, not a view of ctrl
 
     def test_seeded_init_is_reproducible(self) -> None:
         a, b, c = self._controller(7), self._controller(7), self._controller(8)

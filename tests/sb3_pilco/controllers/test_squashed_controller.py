@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sb3_pilco.controllers import LinearController, RBFController, SquashedController, controller_from_spec
+from sb3_pilco.controllers import LinearController, RBFController, SquashedController
 from tests.support.contracts import ControllerContract
 
 F64 = torch.float64
@@ -54,13 +54,17 @@ def test_point_action_is_centre_plus_half_range_times_gsat():
     torch.testing.assert_close(ctrl(x), expected, rtol=0, atol=1e-15)
 
 
-def test_spec_round_trip_and_validation():
+def test_rebuild_from_init_kwargs_and_validation():
     ctrl = SquashedController(RBFController(2, 1, n_basis=3), [-1.0], [1.0])
-    clone = controller_from_spec(ctrl.spec())
-    assert isinstance(clone, SquashedController) and isinstance(clone.controller, RBFController)
+    kwargs = ctrl.init_kwargs()
+    assert isinstance(kwargs["controller"], RBFController) and kwargs["controller"] is not ctrl.controller
+    clone = SquashedController(**kwargs)
+    with torch.no_grad():
+        clone.controller.pseudo_inputs.add_(1.0)  # changing the rebuilt one leaves the original alone
+    assert not torch.equal(clone.controller.pseudo_inputs, ctrl.controller.pseudo_inputs)
+    with pytest.raises(TypeError, match="controller must be a Controller, got dict"):
+        SquashedController({"state_dim": 2, "action_dim": 1}, [-1.0], [1.0])  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="high must be > low"):
         SquashedController(LinearController(2, 1), [1.0], [1.0])
     with pytest.raises(ValueError, match=r"low must have shape \(1,\)"):
         SquashedController(LinearController(2, 1), [0.0, 0.0], [1.0])
-    with pytest.raises(ValueError, match="cannot resolve"):
-        controller_from_spec({"class": "nowhere:Nothing"})
