@@ -179,7 +179,7 @@ def _run_case(case: dict[str, Any]) -> dict[str, Any]:
 
     def value_and_grad() -> None:
         policy.zero_grad()
-        problem.trajectory(policy, checkpoint=algo.checkpoint).total.backward()
+        problem.trajectory(policy, checkpoint=algo.gradient_checkpointing).total.backward()
 
     value()  # warm-ups, as the kernel benchmark's case has them
     value_and_grad()
@@ -189,7 +189,7 @@ def _run_case(case: dict[str, Any]) -> dict[str, Any]:
         "setup_s": setup_s,
         "J_s": median_time(value, case["repeats"]),
         "J_grad_s": median_time(value_and_grad, case["repeats"]),
-        "profile_s": profile(problem, policy, algo.checkpoint),
+        "profile_s": profile(problem, policy, algo.gradient_checkpointing),
     }
     size = out["sparse_M"] or out["N"]
     kernel = moment_matching.run_case(

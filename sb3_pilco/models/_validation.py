@@ -1,4 +1,4 @@
-"""Input checks shared by the GP models and the data set (private helpers, no classes)."""
+"""Input checks shared by the GP models: exact, sparse and reward (private helpers, no classes)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,12 @@
-"""Transition data set of PILCO: stores real transitions and builds GP inputs and delta targets.
+"""Transition data set of PILCO: stores real transitions and builds raw inputs and delta targets.
 
 Each row i is one transition ``(x_i, u_i) → x'_i`` with the reward ``r_i`` received on arriving in ``x'_i``
 (``pmediano/helicopterRL``: the reward model pairs row t+1 obs with row t+1 reward;
 ``spec/pilco_math.md`` §7),
-and the id of the episode it came from. GP inputs are ``[x, u]`` (``N x (D + U)``); targets are
-``x' − x`` for the delta indices (MATLAB's ``difi``, ``base/trainDynModel.m``) and ``x'`` elsewhere, so
-with the default (all indices) the GP's zero prior mean says "stay where you are".
+and the id of the episode it came from. The raw inputs are ``[x, u]`` (``N x (D + U)``), without the sin/cos
+of angle entries: PILCO's dynamics GP trains on :meth:`sb3_pilco.pilco.PILCO.gp_training_data`, which
+augments them. Targets are ``x' − x`` for the delta indices (MATLAB's ``difi``, ``base/trainDynModel.m``)
+and ``x'`` elsewhere, so with the default (all indices) the GP's zero prior mean says "stay where you are".
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ class TransitionDataset:
 
     @property
     def input_dim(self) -> int:
-        """F = D + U, the GP input size."""
+        """D + U, the size of the raw inputs ``[x, u]`` (a GP on trig-augmented inputs has more)."""
         return self._state_dim + self._action_dim
 
     @property
@@ -229,8 +230,8 @@ class TransitionDataset:
         return np.flatnonzero(self._ep == int(episode_id))
 
     # ------------------------------------------------------------------ GP data
-    def inputs(self) -> torch.Tensor:
-        """``N x F`` float64 GP inputs ``[x, u]``."""
+    def raw_inputs(self) -> torch.Tensor:
+        """``N x (D + U)`` float64 raw inputs ``[x, u]`` (no sin/cos of angle entries)."""
         return torch.as_tensor(np.concatenate([self._obs, self._act], axis=1), dtype=DTYPE)
 
     def targets(self) -> torch.Tensor:
@@ -240,9 +241,13 @@ class TransitionDataset:
         out[:, idx] -= self._obs[:, idx]
         return torch.as_tensor(out, dtype=DTYPE)
 
-    def gp_data(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(inputs (N, F), targets (N, D))`` for :class:`~sb3_pilco.models.DynamicsGP`."""
-        return self.inputs(), self.targets()
+    def raw_training_data(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(raw inputs [x, u] (N, D + U), targets (N, D))``: training data of a GP on the raw state.
+
+        No angle entry is trig-augmented; PILCO's own dynamics GP trains on
+        :meth:`sb3_pilco.pilco.PILCO.gp_training_data` instead.
+        """
+        return self.raw_inputs(), self.targets()
 
     def next_state(self, state: Any, target: Any) -> torch.Tensor:
         """Invert the target construction: ``x' = x + Δ`` on the delta indices, ``x' = y`` elsewhere.

@@ -163,19 +163,20 @@ class FitResult:
 def fit_models(
     dynamics: DynamicsGP | None,
     reward_model: RewardModel | None,
-    gp_data: tuple[torch.Tensor, torch.Tensor],
+    dynamics_data: tuple[torch.Tensor, torch.Tensor],
     reward_data: tuple[torch.Tensor, torch.Tensor],
     settings: FitSettings,
 ) -> FitResult:
     """Fit the dynamics GP and, if ``settings.reward_model``, the reward GP, each warm-started.
 
-    :param gp_data: ``(inputs (N, F), targets (N, E))`` of the dynamics GP.
+    :param dynamics_data: ``(inputs (N, F), targets (N, E))`` of the dynamics GP (PILCO's trig-augmented
+        inputs: ``PILCO.gp_training_data``).
     :param reward_data: ``(states (N, D), rewards (N,))`` of the reward GP.
     """
     start = time.perf_counter()
     dynamics, report = fit_dynamics(
         dynamics,
-        *gp_data,
+        *dynamics_data,
         sparse_threshold=settings.sparse_threshold,
         n_inducing=settings.n_inducing,
         gp_kwargs=settings.gp_kwargs,

@@ -1,14 +1,19 @@
-"""Loading PILCO zips written before the data set became a ``TransitionDataset`` (sb3_pilco < 0.2).
+"""PILCO models and arguments of older versions: zips and the deprecated names they use.
 
-Those zips hold four numpy arrays (``data_obs``, ``data_actions``, ``data_next_obs``, ``data_rewards``) and
-the model-fit bookkeeping ``_gp_n_train``, ``_gp_kind``, ``_gp_targets``, ``_reward_n_train`` and
-``_reward_targets``. :func:`upgrade_saved_state` turns them into ``dataset`` and ``_fit_state`` in place, so
-an old model loads, predicts and keeps learning.
+* Zips written before the data set became a ``TransitionDataset`` (sb3_pilco < 0.2) hold four numpy arrays
+  (``data_obs``, ``data_actions``, ``data_next_obs``, ``data_rewards``) and the model-fit bookkeeping
+  ``_gp_n_train``, ``_gp_kind``, ``_gp_targets``, ``_reward_n_train`` and ``_reward_targets``.
+* Zips written before ``gradient_checkpointing`` was named so hold the attribute ``checkpoint``.
+
+:func:`upgrade_saved_state` turns both into the current attributes in place, so an old model loads,
+predicts and keeps learning. :func:`resolve_gradient_checkpointing` accepts the old constructor argument
+``checkpoint=`` with a ``DeprecationWarning``.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import warnings
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -17,16 +22,54 @@ from sb3_pilco.models.data import TransitionDataset
 if TYPE_CHECKING:
     from sb3_pilco.pilco.pilco import PILCO
 
-__all__ = ["upgrade_saved_state"]
+__all__ = ["resolve_gradient_checkpointing", "upgrade_saved_state"]
 
 _LEGACY = ("data_obs", "data_actions", "data_next_obs", "data_rewards")
+#: Old attribute name → current one (a zip's attributes are renamed, their values kept).
+_RENAMED = {"checkpoint": "gradient_checkpointing"}
+
+
+def resolve_gradient_checkpointing(gradient_checkpointing: bool | None, checkpoint: bool | None) -> bool:
+    """The ``gradient_checkpointing`` setting of ``PILCO(...)``, given as such or by its old name.
+
+    :param gradient_checkpointing: the setting (None: not given, i.e. off).
+    :param checkpoint: its deprecated name (None: not given); a ``DeprecationWarning`` when given.
+    :raises ValueError: when both are given.
+    """
+    if checkpoint is None:
+        return bool(gradient_checkpointing)
+    if gradient_checkpointing is not None:
+        raise ValueError(
+            "PILCO got both gradient_checkpointing and checkpoint, the deprecated name of the same setting; "
+            "pass gradient_checkpointing only"
+        )
+    warnings.warn(
+        "PILCO(checkpoint=...) is deprecated: pass gradient_checkpointing=... (the same setting; saving the "
+        "model after every trial is the CheckpointEveryTrial callback)",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    return bool(checkpoint)
 
 
 def upgrade_saved_state(algo: PILCO) -> None:
     """Convert the legacy attributes of a loaded zip (no-op for current zips)."""
     state = algo.__dict__
-    if "data_obs" not in state:
-        return
+    _rename_attributes(state)
+    if "data_obs" in state:
+        _upgrade_data_arrays(algo)
+
+
+def _rename_attributes(state: dict[str, Any]) -> None:
+    """Move each attribute of :data:`_RENAMED` to its current name (the zip's value replaces the default)."""
+    for old, new in _RENAMED.items():
+        if old in state:
+            state[new] = state.pop(old)
+
+
+def _upgrade_data_arrays(algo: PILCO) -> None:
+    """The four legacy data arrays and ``_gp_*`` bookkeeping → ``dataset`` and ``_fit_state``."""
+    state = algo.__dict__
     obs, actions, next_obs, rewards = (np.asarray(state.pop(name), dtype=np.float64) for name in _LEGACY)
     dataset = TransitionDataset(obs.shape[1], actions.shape[1])
     if len(obs):

@@ -2,10 +2,11 @@
 
 * ``ΔN_u`` (``max_new_transitions``): at most this many transitions of one flight are added, so that a
   long-but-failing flight does not blow up the GP's ``O(N³)`` training (report §4.3.3, "adding too many").
-* ``"first"`` selection (the default, pmediano/helicopterRL ``max_last_size``): the first ``ΔN_u``
-  transitions of the flight.
-* ``"nlpd"`` selection (report §4.4): the ``ΔN_u`` transitions where the dynamics GP's negative log predictive
-  density is highest, i.e. where the model is too uncertain or too wrong (report eq. 31).
+* ``"nlpd"`` selection (PILCO's default ``data_selection="nlpd"``; report §4.4): the ``ΔN_u`` transitions
+  where the dynamics GP's negative log predictive density is highest, i.e. where the model is too uncertain
+  or too wrong (report eq. 31).
+* ``"first"`` selection (pmediano/helicopterRL ``max_last_size``): the first ``ΔN_u`` transitions of the
+  flight.
 
 The NLPD of one observed transition under the GP's predictive ``N(μ, Σ)`` with E independent outputs
 (``Σ = diag(σ²_latent + σ²_noise)``) is ``½ log|2πΣ| + ½ (y − μ)ᵀ Σ⁻¹ (y − μ)``. If the model were right,

@@ -51,7 +51,7 @@ FLIGHT_LOG_KEYS = (
 
 def _along(algo: PILCO, data: TransitionDataset, fn: Callable[..., torch.Tensor]) -> np.ndarray:
     """``fn(inputs, targets)`` over a flight's GP data in chunks, concatenated (float64 numpy)."""
-    x, y = algo.gp_data(data)
+    x, y = algo.gp_training_data(data)
     with torch.no_grad():
         out = [fn(x[i : i + _CHUNK], y[i : i + _CHUNK]) for i in range(0, len(x), _CHUNK)]
     return torch.cat(out).cpu().numpy().astype(np.float64)
@@ -99,14 +99,14 @@ def flight_record(
     """
     pred = algo.last_prediction
     cost = planning.real_cost(algo, flight.data) if flight.length else np.zeros(0)
-    real = planning.cost_over_horizon(cost, algo.planned_horizon)
+    real = planning.cost_over_horizon(cost, algo.last_horizon)
     first = rerun == 0
     record = {
         "trial": float(algo.n_trials),
         "optimisation": float(algo.n_policy_optimisations),
         "rerun": float(rerun),
         "accepted": float(accepted),
-        "horizon": float(algo.planned_horizon),
+        "horizon": float(algo.last_horizon),
         "length": float(flight.length),
         "return": flight.episode_return,
         "terminated": float(flight.terminated),

@@ -227,7 +227,7 @@ def run_trials(algo: PILCO, callback: BaseCallback) -> tuple[Flight, np.ndarray 
 
     :return: ``(accepted flight, its NLPD (T,) or None, flights flown, transitions added)``.
     """
-    min_length = algo.min_trial_length if algo.min_trial_length is not None else algo.planned_horizon
+    min_length = algo.min_trial_length if algo.min_trial_length is not None else algo.last_horizon
     n_flights = added = 0
     while True:
         flight = fly(algo, callback)

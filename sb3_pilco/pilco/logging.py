@@ -112,7 +112,7 @@ def record_trial(
     from sb3_pilco.pilco.planning import cost_over_horizon  # planning logs through this module
 
     logger = algo.logger
-    padded = cost_over_horizon(real_cost, algo.planned_horizon)
+    padded = cost_over_horizon(real_cost, algo.last_horizon)
     logger.record("rollout/trials", float(algo.n_trials))
     logger.record("rollout/flights_this_iter", float(n_flights))
     logger.record("rollout/last_ep_len", float(flight.length))

@@ -13,7 +13,6 @@ Logger keys: :mod:`sb3_pilco.pilco.logging`; checks: :mod:`sb3_pilco.pilco._vali
 
 from __future__ import annotations
 
-import contextlib
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
@@ -30,7 +29,7 @@ from sb3_pilco.common.numerics import DTYPE, learning_threads, resolve_threads
 from sb3_pilco.models.data import TransitionDataset
 from sb3_pilco.pilco import _loading, experience, planning
 from sb3_pilco.pilco import logging as pilco_logging
-from sb3_pilco.pilco._compat import upgrade_saved_state
+from sb3_pilco.pilco._compat import resolve_gradient_checkpointing, upgrade_saved_state
 from sb3_pilco.pilco._validation import (
     check_angle_indices,
     check_delta_indices,
@@ -110,7 +109,9 @@ class PILCO(BaseAlgorithm):
         (default: ``min(2, torch.get_num_threads())``, so ``OMP_NUM_THREADS`` caps it), or None (leave
         torch's setting, the kernel takes as many). Run side-by-side jobs with ``n_threads=1``.
     :param log_figures: log the cost and NLPD figures (TensorBoard only).
-    :param checkpoint: gradient checkpointing per predicted step (less memory, about twice the time).
+    :param gradient_checkpointing: ``torch.utils.checkpoint`` per predicted step of the policy optimisation
+        (less memory, about twice the time). None (default): off. Not to be confused with
+        :class:`~sb3_pilco.pilco.callbacks.CheckpointEveryTrial`, which saves the model.
     :param policy_kwargs: extra arguments of the policy (:class:`~sb3_pilco.pilco.policies.PILCOPolicy`).
     :param stats_window_size: episodes in ``rollout/ep_rew_mean`` (``spec/sb3_contract.md`` §5.7).
     :param tensorboard_log: TensorBoard log folder (None: none).
@@ -118,6 +119,8 @@ class PILCO(BaseAlgorithm):
     :param seed: seed of every random draw (torch, numpy, the env, the action space).
     :param device: torch device; PILCO's float64 maths runs on the CPU.
     :param _init_setup_model: build the model at construction (``load`` passes False).
+    :param checkpoint: deprecated name of ``gradient_checkpointing`` (a ``DeprecationWarning``; giving both
+        is a ``ValueError``).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -159,7 +162,7 @@ class PILCO(BaseAlgorithm):
         angle_indices: tuple[int, ...] | list[int] | None = None,
         n_threads: int | str | None = "auto",
         log_figures: bool = True,
-        checkpoint: bool = False,
+        gradient_checkpointing: bool | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 1,
         tensorboard_log: str | None = None,
@@ -167,9 +170,11 @@ class PILCO(BaseAlgorithm):
         seed: int | None = None,
         device: torch.device | str = "cpu",
         _init_setup_model: bool = True,
+        checkpoint: bool | None = None,
     ) -> None:
         if env is None and _init_setup_model:
             raise ValueError("PILCO needs an environment (env=None is only valid inside PILCO.load)")
+        gradient_checkpointing = resolve_gradient_checkpointing(gradient_checkpointing, checkpoint)
         settings = {k: v for k, v in locals().items() if k not in ("self", "policy", "env", "__class__")}
         super().__init__(
             policy=policy,
@@ -213,7 +218,7 @@ class PILCO(BaseAlgorithm):
         resolve_threads(n_threads)  # a bad value fails here, not at learn()
         self.n_threads = n_threads
         self.log_figures = bool(log_figures)
-        self.checkpoint = bool(checkpoint)
+        self.gradient_checkpointing = gradient_checkpointing
         # ``load`` constructs with env=None and then restores every attribute below from the zip
         state_dim = self.observation_space.shape[0] if self.env is not None else 1  # type: ignore[index]
         layout = self._env_attr("observation_layout")  # heli_gym's StateLayout, or None
@@ -244,10 +249,16 @@ class PILCO(BaseAlgorithm):
         return BaseAlgorithm._wrap_env(env, verbose, monitor_wrapper)
 
     def _env_attr(self, name: str) -> Any:
-        """``env.unwrapped.<name>`` of the (single) env, or None."""
-        with contextlib.suppress(Exception):  # also when env is None (inside load)
-            return self.env.get_attr(name)[0]  # type: ignore[union-attr]
-        return None
+        """``<name>`` of the (single) env, looked up through its wrappers; None if it has none, or no env.
+
+        There is no env inside ``load``. Only a missing attribute gives None: ``VecEnv.has_attr`` is False
+        exactly when the lookup raises ``AttributeError``, which is what gymnasium's wrappers and SB3's
+        VecEnvs raise for a missing attribute (a ``SubprocVecEnv`` checks in its worker, which a failed
+        ``get_attr`` would kill). Any other error, e.g. from a property of the env with a bug, propagates.
+        """
+        if self.env is None or not self.env.has_attr(name):
+            return None
+        return self.env.get_attr(name, indices=0)[0]
 
     def _setup_model(self) -> None:
         """Build the policy and, from the (possibly restored) data set, the GP models."""
@@ -263,9 +274,9 @@ class PILCO(BaseAlgorithm):
         self.dynamics: DynamicsGP | None = None
         self.reward_model: RewardModel | None = None
         self.last_prediction: dict[str, np.ndarray] | None = None
-        upgrade_saved_state(self)  # a zip written before the TransitionDataset store
+        upgrade_saved_state(self)  # a zip of an older version: old data arrays, old attribute names
         if self._fit_state is not None:  # after load: set_parameters then restores the hyperparameters
-            inputs = self.gp_data(self.dataset)[0]
+            inputs = self.gp_training_data(self.dataset)[0]
             restored = restore_models(
                 self._fit_state, inputs, self.dataset.reward_data(), self._fit_settings()
             )
@@ -304,16 +315,17 @@ class PILCO(BaseAlgorithm):
         """Number of transitions N in the data set."""
         return len(self.dataset)
 
-    def current_horizon(self) -> int:
-        """Planning horizon of the next policy optimisation."""
-        return self._horizon_after(self.n_policy_optimisations)
+    @property
+    def next_horizon(self) -> int:
+        """Planning horizon ``H`` of the next policy optimisation (``horizon`` before any)."""
+        return self._scheduled_horizon(self.n_policy_optimisations)
 
     @property
-    def planned_horizon(self) -> int:
-        """Horizon of the last policy optimisation (the first one's before any)."""
-        return self._horizon_after(max(self.n_policy_optimisations - 1, 0))
+    def last_horizon(self) -> int:
+        """Horizon ``H`` of the last policy optimisation, the policy flown now (``horizon`` before any)."""
+        return self._scheduled_horizon(max(self.n_policy_optimisations - 1, 0))
 
-    def _horizon_after(self, k: int) -> int:
+    def _scheduled_horizon(self, k: int) -> int:
         """``H_k = min(H_0 + k·ΔH, H_max)``, the horizon of optimisation k (0-based; report §4.3.2)."""
         return min(self.horizon + self.horizon_increment * k, self.max_horizon)
 
@@ -326,8 +338,13 @@ class PILCO(BaseAlgorithm):
         fps = (self._env_attr("metadata") or {}).get("render_fps")
         return 1.0 / float(fps) if fps else None
 
-    def gp_data(self, data: TransitionDataset) -> tuple[torch.Tensor, torch.Tensor]:
-        """GP inputs ``(T, F)`` = [x (+ sin/cos of the angles), u] and targets ``(T, E)`` of the data."""
+    def gp_training_data(self, data: TransitionDataset) -> tuple[torch.Tensor, torch.Tensor]:
+        """The dynamics GP's inputs and targets for ``data``: inputs ``(T, F)``, targets ``(T, E)``.
+
+        Inputs: the policy input (the non-angle entries of x, then sin/cos of the angles) followed by u, so
+        ``F = D + len(angle_indices) + U``; targets: ``data.targets()``. Without angles the inputs equal
+        :meth:`~sb3_pilco.models.data.TransitionDataset.raw_training_data`'s ``[x, u]``.
+        """
         x = torch.as_tensor(data.observations, dtype=DTYPE)
         inputs = torch.cat((self.policy.policy_input(x), torch.as_tensor(data.actions, dtype=DTYPE)), dim=-1)
         return inputs, data.targets()
@@ -339,9 +356,10 @@ class PILCO(BaseAlgorithm):
     def predict_trajectory(self, horizon: int | None = None, *, checkpoint: bool = False) -> Trajectory:
         """Moment-matched prediction of the current policy from the start distribution.
 
-        :param horizon: steps to predict (default: the horizon of the last policy optimisation).
+        :param horizon: steps to predict (default: :attr:`last_horizon`).
+        :param checkpoint: gradient checkpointing per step (matters only when autograd records the rollout).
         """
-        return planning.predict_trajectory(self, int(horizon or self.planned_horizon), checkpoint=checkpoint)
+        return planning.predict_trajectory(self, int(horizon or self.last_horizon), checkpoint=checkpoint)
 
     # ------------------------------------------------------------------------------------------------
     def learn(
@@ -387,7 +405,7 @@ class PILCO(BaseAlgorithm):
             pilco_logging.record_random(self.logger, self.n_trials, self.dataset_size)
             return keep_going
         self._phase_seconds["model_fit_s"] = self._fit_models()
-        horizon = self.current_horizon()
+        horizon = self.next_horizon
         self.n_policy_optimisations += 1
         optimisation = planning.optimise_policy(self, horizon)
         self._phase_seconds["policy_opt_s"] = optimisation.seconds
@@ -402,7 +420,7 @@ class PILCO(BaseAlgorithm):
         """Fit the dynamics GP and, in reward-model mode, the reward GP to all data; return the seconds."""
         from sb3_pilco.models.fitting import fit_models
 
-        data = self.gp_data(self.dataset), self.dataset.reward_data()
+        data = self.gp_training_data(self.dataset), self.dataset.reward_data()
         fit = fit_models(self.dynamics, self.reward_model, *data, self._fit_settings())
         self.dynamics, self.reward_model, self._fit_state = fit.dynamics, fit.reward_model, fit.state()
         pilco_logging.record_model_fit(self.logger, fit, self.dataset_size)

@@ -187,7 +187,7 @@ def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
         scales = algo.policy.optimisation_scales(torch.as_tensor(algo.dataset.observations, dtype=DTYPE))
     algo.policy.set_training_mode(True)
     result = minimise_lbfgs(
-        lambda: problem.trajectory(algo.policy, checkpoint=algo.checkpoint).total,
+        lambda: problem.trajectory(algo.policy, checkpoint=algo.gradient_checkpointing).total,
         algo.policy,
         lr=lr,
         max_iter=algo.policy_opt_iters,

@@ -20,7 +20,7 @@ the units the dynamics GP is trained on. This is the alternative to ``squash_out
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 import torch
@@ -246,8 +246,18 @@ class PILCOPolicy(BasePolicy):
         return self.controller.moments(mean, cov)
 
 
-class RBFPolicy(PILCOPolicy):
-    """RBF-network (GP-mean) controller with trapezoid squash: the report's nonlinear policy (eq. 32)."""
+class _FixedControllerPolicy(PILCOPolicy):
+    """A :class:`PILCOPolicy` whose controller is set by its class (:attr:`fixed_controller`), not passed.
+
+    The constructor is :class:`PILCOPolicy`'s without the choice of controller. ``controller`` is still
+    accepted, last, because SB3's ``BasePolicy.load`` passes back every entry of
+    :meth:`~PILCOPolicy._get_constructor_parameters`; None (the default) means the class's own.
+
+    :raises ValueError: for a ``controller`` other than the class's.
+    """
+
+    #: the ``controller`` of :class:`PILCOPolicy` that this class always uses
+    fixed_controller: ClassVar[str]
 
     def __init__(
         self,
@@ -257,47 +267,34 @@ class RBFPolicy(PILCOPolicy):
         angle_indices: Sequence[int] = (),
         trapezoid: bool = True,
         normalize_images: bool = False,
-        controller: str = "rbf",
+        controller: str | None = None,
     ) -> None:
-        if controller != "rbf":
-            raise ValueError(f"RBFPolicy always uses the 'rbf' controller, got controller={controller!r}")
-        super().__init__(
-            observation_space,
-            action_space,
-            controller="rbf",
-            controller_kwargs=controller_kwargs,
-            angle_indices=angle_indices,
-            trapezoid=trapezoid,
-            normalize_images=normalize_images,
-        )
-
-
-class LinearPolicy(PILCOPolicy):
-    """Linear controller with trapezoid squash, ``u = σ(Wx + b)``: the 2014 helicopter agent's policy."""
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        controller_kwargs: dict[str, Any] | None = None,
-        angle_indices: Sequence[int] = (),
-        trapezoid: bool = True,
-        normalize_images: bool = False,
-        controller: str = "linear",
-    ) -> None:
-        if controller != "linear":
+        name = self.fixed_controller
+        if controller is not None and controller != name:
             raise ValueError(
-                f"LinearPolicy always uses the 'linear' controller, got controller={controller!r}"
+                f"{type(self).__name__} always uses the {name!r} controller, got controller={controller!r}"
             )
         super().__init__(
             observation_space,
             action_space,
-            controller="linear",
+            controller=name,
             controller_kwargs=controller_kwargs,
             angle_indices=angle_indices,
             trapezoid=trapezoid,
             normalize_images=normalize_images,
         )
+
+
+class RBFPolicy(_FixedControllerPolicy):
+    """RBF-network (GP-mean) controller with trapezoid squash: the report's nonlinear policy (eq. 32)."""
+
+    fixed_controller = "rbf"
+
+
+class LinearPolicy(_FixedControllerPolicy):
+    """Linear controller with trapezoid squash, ``u = σ(Wx + b)``: the 2014 helicopter agent's policy."""
+
+    fixed_controller = "linear"
 
 
 #: ``"MlpPolicy"`` is SB3's name for the default policy of a flat observation. For PILCO it is the linear

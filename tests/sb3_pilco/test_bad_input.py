@@ -121,3 +121,30 @@ def test_bad_policy_kwargs():
 
     with pytest.raises(ValueError, match="controller must be 'rbf' or 'linear'"):
         PILCO(PILCOPolicy, ToyEnv(), policy_kwargs=dict(controller="mlp"), **TINY)
+
+
+class _BrokenLayoutEnv(ToyEnv):
+    """A ToyEnv whose ``observation_layout`` property has a bug (PILCO reads it at construction)."""
+
+    @property
+    def observation_layout(self) -> None:
+        raise RuntimeError("bug inside observation_layout")
+
+
+class _BrokenPeriodEnv(ToyEnv):
+    """A ToyEnv whose ``dt`` property has a bug (``PILCO.control_period`` reads it)."""
+
+    @property
+    def dt(self) -> float:
+        raise RuntimeError("bug inside dt")
+
+
+@pytest.mark.parametrize("wrap", [lambda env: env, lambda env: make_vec_env(lambda: env, n_envs=1)])
+def test_an_env_attribute_that_fails_is_not_taken_for_a_missing_one(wrap):
+    with pytest.raises(RuntimeError, match="bug inside observation_layout"):
+        PILCO("LinearPolicy", wrap(_BrokenLayoutEnv()), **TINY)
+    model = PILCO("LinearPolicy", wrap(_BrokenPeriodEnv()), **TINY)  # no observation_layout: fine
+    with pytest.raises(RuntimeError, match="bug inside dt"):
+        _ = model.control_period
+    plain = PILCO("LinearPolicy", wrap(ToyEnv()), **TINY)  # neither attribute: both are "unknown"
+    assert plain.angle_indices == () and plain.control_period is None

@@ -104,7 +104,7 @@ def test_checkpoint_after_every_trial(tmp_path):
         assert loaded.n_policy_optimisations == k
         assert loaded._n_updates == k
         assert loaded.flight_log[-1]["horizon"] == schedule(loaded, k - 1)
-        assert loaded.current_horizon() == schedule(loaded, k)
+        assert loaded.next_horizon == schedule(loaded, k)
 
     for path in (every.latest_path, last.latest_path, only.latest_path, last.checkpoint_path(3)):
         latest = PILCO.load(path)
@@ -146,7 +146,7 @@ def test_kill_and_resume(tmp_path):
     assert k >= 2  # the latest file is written before the numbered copy
     assert len(model.flight_log) == k == model.n_policy_optimisations
     assert model.num_timesteps == RANDOM + k * EPISODE
-    assert model.current_horizon() == schedule(model, k)
+    assert model.next_horizon == schedule(model, k)
     before = rows(model.dataset)
     assert len(before) == RANDOM + k * ADDED
 
@@ -161,7 +161,7 @@ def test_kill_and_resume(tmp_path):
     assert [entry["horizon"] for entry in model.flight_log] == [
         float(schedule(model, i)) for i in range(k + 1)
     ]
-    assert model.current_horizon() == schedule(model, k + 1)
+    assert model.next_horizon == schedule(model, k + 1)
     # the data set continues: the checkpoint's rows, then the new trial's, each transition once
     after = rows(model.dataset)
     assert len(after) == len(before) + ADDED

@@ -1,7 +1,8 @@
-"""Zips written before the data set became a ``TransitionDataset`` still load (``pilco/_compat.py``).
+"""Zips of older versions still load (``pilco/_compat.py``).
 
-``benchmarks/results/models/pilco-linear_mdp0_seed0.zip`` was saved by that older code (four numpy arrays
-``data_obs``, ``data_actions``, ``data_next_obs``, ``data_rewards`` and the ``_gp_*`` fit bookkeeping).
+``benchmarks/results/models/pilco-linear_mdp0_seed0.zip`` was saved before the data set became a
+``TransitionDataset`` (four numpy arrays ``data_obs``, ``data_actions``, ``data_next_obs``, ``data_rewards``
+and the ``_gp_*`` fit bookkeeping) and before ``gradient_checkpointing`` was renamed from ``checkpoint``.
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ def test_an_old_zip_loads_with_its_whole_data_set(old_data: dict) -> None:
         np.testing.assert_array_equal(getattr(model.dataset, field), np.asarray(old_data[legacy]))
     assert not any(name in model.__dict__ for name in ("data_obs", "_gp_targets", "_gp_n_train"))
     assert model.flight_log == []  # old runs kept no flight log
+    assert old_data["checkpoint"] is False  # the old name of gradient_checkpointing
+    assert "checkpoint" not in model.__dict__ and model.gradient_checkpointing is False
     # the GP is rebuilt on the data it was trained on, and the policy predicts
     assert model.dynamics is not None
     assert model.dynamics.num_data == int(old_data["_gp_n_train"])
@@ -56,3 +59,17 @@ def test_a_current_zip_is_left_alone(tmp_path: Path) -> None:
     upgrade_saved_state(model)
     assert model.__dict__.keys() == before.keys()
     assert model.dataset is before["dataset"]
+
+
+@pytest.mark.parametrize("value", [False, True])
+def test_a_zip_with_the_old_name_checkpoint_keeps_its_value(tmp_path: Path, value: bool) -> None:
+    from tests.support.pilco_envs import pendulum, tiny_pilco
+
+    model = PILCO("LinearPolicy", pendulum(), **tiny_pilco())
+    del model.gradient_checkpointing  # as a zip of before the rename: the attribute was `checkpoint`
+    model.checkpoint = value
+    model.save(tmp_path / "old.zip")
+    data, _, _ = load_from_zip_file(tmp_path / "old.zip", device="cpu", print_system_info=False)
+    assert data is not None and data["checkpoint"] is value and "gradient_checkpointing" not in data
+    loaded = PILCO.load(tmp_path / "old.zip", env=pendulum())  # construction defaults to off
+    assert loaded.gradient_checkpointing is value and "checkpoint" not in loaded.__dict__

@@ -103,6 +103,6 @@ def test_third_trial_flies_longer_than_random(cost):
     while model.n_trials < 3:
         model.learn(total_timesteps=1, callback=lengths, reset_num_timesteps=False)
     assert model.n_trials == 3 and len(lengths.lengths) == 3
-    assert model.current_horizon() == 20
+    assert model.next_horizon == 20
     third = lengths.lengths[2]
     assert third >= 5 * random_mean, f"trial lengths {lengths.lengths} vs random mean {random_mean:.1f}"

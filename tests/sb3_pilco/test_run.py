@@ -15,6 +15,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
 from sb3_pilco import PILCO, LinearPolicy, MlpPolicy, RBFPolicy, StopTrainingOnFlightLength
 from sb3_pilco.common.warnings import PILCOInputWarning, PILCOWarning
+from sb3_pilco.controllers import LinearController, RBFController
 from sb3_pilco.models import SparseDynamicsGP
 from sb3_pilco.moment_matching.types import GaussianMoments
 from tests.support.pilco_envs import EPISODE, pendulum, tiny_pilco
@@ -55,6 +56,25 @@ def test_policy_aliases():
     assert PILCO.policy_aliases["MlpPolicy"] is MlpPolicy is LinearPolicy  # the report's helicopter policy
     assert PILCO.policy_aliases["RBFPolicy"] is RBFPolicy
     assert PILCO.policy_aliases["LinearPolicy"] is LinearPolicy
+
+
+@pytest.mark.parametrize(
+    ("policy_class", "name", "inner"),
+    [(RBFPolicy, "rbf", RBFController), (LinearPolicy, "linear", LinearController)],
+)
+def test_each_policy_class_builds_its_own_controller(policy_class, name, inner):
+    env = pendulum()
+    kwargs = {"n_basis": 3} if name == "rbf" else {"init_std": 0.5}
+    # positional as before: (observation_space, action_space, controller_kwargs, angle_indices, trapezoid)
+    policy = policy_class(env.observation_space, env.action_space, kwargs, (1,), False)
+    assert policy.controller_name == name and type(policy.controller.controller) is inner
+    assert policy.controller.controller.state_dim == 4 and policy.trapezoid is False  # D + 1 angle
+    params = policy._get_constructor_parameters()  # what SB3's BasePolicy.load passes back
+    assert params["controller"] == name and params["controller_kwargs"] == kwargs
+    assert type(policy_class(**params).controller.controller) is inner
+    other = "linear" if name == "rbf" else "rbf"
+    with pytest.raises(ValueError, match=f"{policy_class.__name__} always uses the '{name}' controller"):
+        policy_class(env.observation_space, env.action_space, controller=other)
 
 
 @pytest.mark.parametrize("policy", ["MlpPolicy", "RBFPolicy", "LinearPolicy"])
@@ -111,14 +131,16 @@ def test_stop_on_flight_length():
 
 def test_continue_learning_and_horizon_schedule():
     model = PILCO("LinearPolicy", pendulum(), **tiny_pilco(max_horizon=10))
+    assert model.next_horizon == model.last_horizon == 3  # before any optimisation: both are `horizon`
     model.learn(total_timesteps=45)
-    assert model.n_trials == 1 and model.current_horizon() == 4
+    assert model.n_trials == 1 and model.next_horizon == 4
+    assert model.last_horizon == model.flight_log[-1]["horizon"] == 3  # the policy flown planned over 3
     steps = model.num_timesteps
     model.learn(total_timesteps=EPISODE, reset_num_timesteps=False)
     assert model.num_timesteps == steps + EPISODE
     assert model.n_trials == 2
     assert model.n_policy_optimisations == 2
-    assert model.current_horizon() == 5
+    assert model.next_horizon == 5 and model.last_horizon == 4
 
 
 def test_short_flights_are_reflown_and_count_as_trials():
@@ -194,6 +216,51 @@ def test_cost_modes_plan_with_the_cost_they_name(cost_settings, cost_of_reward):
     predicted = block(traj.means[1:], traj.covs[1:]).mean.reshape(traj.cost_mean.shape)
     torch.testing.assert_close(traj.cost_mean, predicted, rtol=1e-12, atol=1e-14)
     torch.testing.assert_close(traj.total, traj.cost_mean.sum(0), rtol=1e-12, atol=1e-14)
+
+
+def _checkpointing_of_the_optimisation(monkeypatch, **settings) -> tuple[PILCO, set[bool]]:
+    """A tiny PILCO run, and the ``checkpoint`` values its policy optimisation passed to the rollout.
+
+    Only the rollouts under autograd count: the optimisation's objective (the prediction logged after it runs
+    without gradients, where checkpointing does nothing).
+    """
+    from sb3_pilco.pilco import planning
+
+    seen: set[bool] = set()
+    original = planning.PlanningProblem.trajectory
+
+    def trajectory(self, policy, *, checkpoint=False):
+        if torch.is_grad_enabled():
+            seen.add(checkpoint)
+        return original(self, policy, checkpoint=checkpoint)
+
+    monkeypatch.setattr(planning.PlanningProblem, "trajectory", trajectory)
+    model = PILCO("LinearPolicy", pendulum(), **tiny_pilco(**settings)).learn(total_timesteps=21)
+    return model, seen
+
+
+@pytest.mark.parametrize("on", [False, True])
+def test_gradient_checkpointing_reaches_the_policy_optimisation(monkeypatch, on):
+    model, seen = _checkpointing_of_the_optimisation(monkeypatch, gradient_checkpointing=on)
+    assert model.gradient_checkpointing is on and seen == {on}
+
+
+def test_gradient_checkpointing_is_off_by_default(monkeypatch):
+    model, seen = _checkpointing_of_the_optimisation(monkeypatch)
+    assert model.gradient_checkpointing is False and seen == {False}
+
+
+def test_the_old_name_checkpoint_still_works_with_a_deprecation_warning(monkeypatch):
+    with pytest.warns(DeprecationWarning, match="pass gradient_checkpointing="):
+        model, seen = _checkpointing_of_the_optimisation(monkeypatch, checkpoint=True)
+    assert model.gradient_checkpointing is True and seen == {True}
+    assert "checkpoint" not in model.__dict__  # one attribute, under its new name
+
+
+@pytest.mark.parametrize("new", [False, True])
+def test_both_names_of_gradient_checkpointing_are_refused(new):
+    with pytest.raises(ValueError, match="both gradient_checkpointing and checkpoint"):
+        PILCO("LinearPolicy", pendulum(), **tiny_pilco(gradient_checkpointing=new, checkpoint=True))
 
 
 def test_custom_cost_block():

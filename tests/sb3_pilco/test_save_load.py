@@ -58,7 +58,7 @@ def test_save_load_round_trip(tmp_path, policy, cost):
         np.testing.assert_array_equal(loaded.dataset.rewards, model.dataset.rewards)
         np.testing.assert_array_equal(loaded.start_states, model.start_states)
         assert loaded.n_trials == model.n_trials
-        assert loaded.current_horizon() == model.current_horizon()
+        assert loaded.next_horizon == model.next_horizon
         assert len(model.flight_log) == model.n_trials
         np.testing.assert_equal(loaded.flight_log, model.flight_log)  # NaN entries compare equal here
         if cost == "reward_model":

@@ -26,10 +26,10 @@ def dataset(episodes):
     return data
 
 
-def test_add_episodes_and_gp_data(dataset, episodes):
+def test_add_episodes_and_raw_training_data(dataset, episodes):
     assert len(dataset) == 8 and dataset.num_episodes == 2 and dataset.input_dim == 5
     np.testing.assert_array_equal(dataset.episode_ids, [0] * 5 + [1] * 3)
-    x, y = dataset.gp_data()
+    x, y = dataset.raw_training_data()
     assert x.dtype == torch.float64 and x.shape == (8, 5) and y.shape == (8, 3)
     first = episodes[0]
     np.testing.assert_allclose(x[:5].numpy(), np.concatenate([first["obs"][:-1], first["act"]], 1))
@@ -79,7 +79,7 @@ def test_round_trip(dataset, tmp_path):
     np.savez(path, **dataset.to_dict())
     with np.load(path) as loaded:
         again = TransitionDataset.from_dict(dict(loaded))
-    torch.testing.assert_close(again.inputs(), dataset.inputs(), rtol=0, atol=0)
+    torch.testing.assert_close(again.raw_inputs(), dataset.raw_inputs(), rtol=0, atol=0)
     torch.testing.assert_close(again.targets(), dataset.targets(), rtol=0, atol=0)
     empty = TransitionDataset.from_dict(TransitionDataset(4, 1, delta_indices=[1]).to_dict())
     assert len(empty) == 0 and empty.state_dim == 4 and empty.delta_indices == (1,)
