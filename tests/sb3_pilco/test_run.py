@@ -218,6 +218,20 @@ def test_cost_modes_plan_with_the_cost_they_name(cost_settings, cost_of_reward):
     torch.testing.assert_close(traj.total, traj.cost_mean.sum(0), rtol=1e-12, atol=1e-14)
 
 
+def test_the_gp_trains_on_trig_augmented_inputs_and_the_raw_data_stays_raw():
+    model = PILCO("LinearPolicy", pendulum(), **tiny_pilco(angle_indices=(1,))).learn(total_timesteps=21)
+    data = model.dataset
+    raw_x, raw_y = data.raw_training_data()
+    x, y = model.gp_training_data(data)
+    obs, act = data.observations, data.actions
+    assert raw_x.shape == (len(data), 3 + 1) and x.shape == (len(data), 2 + 2 + 1)  # D + U vs D − 1 + 2 + U
+    np.testing.assert_array_equal(raw_x.numpy(), np.concatenate([obs, act], axis=1))
+    expected = np.concatenate([obs[:, [0, 2]], np.sin(obs[:, [1]]), np.cos(obs[:, [1]]), act], axis=1)
+    np.testing.assert_allclose(x.numpy(), expected, rtol=0, atol=1e-15)
+    torch.testing.assert_close(y, raw_y, rtol=0, atol=0)
+    assert model.dynamics is not None and model.dynamics.input_dim == 5  # fitted on the augmented inputs
+
+
 def _checkpointing_of_the_optimisation(monkeypatch, **settings) -> tuple[PILCO, set[bool]]:
     """A tiny PILCO run, and the ``checkpoint`` values its policy optimisation passed to the rollout.
 
