@@ -11,6 +11,7 @@ then runs the rollout alone (``pilco_math.md`` §4: cache what depends only on t
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 
 from sb3_pilco.common.numerics import DTYPE
+from sb3_pilco.common.warnings import PILCONumericalError, PILCONumericalWarning
 from sb3_pilco.moment_matching.types import GaussianMoments, GPPosterior
 from sb3_pilco.pilco.logging import record_policy_optimisation
 from sb3_pilco.pilco.optimise import OptimisationResult, minimise_lbfgs
@@ -158,6 +160,30 @@ def predict_trajectory(algo: PILCO, horizon: int, *, checkpoint: bool = False) -
     return planning_problem(algo, horizon).trajectory(algo.policy, checkpoint=checkpoint)
 
 
+def predicted_cost(problem: PlanningProblem, policy: object, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(H,)`` predicted mean and variance of the cost of ``policy``, NaN where they cannot be computed.
+
+    The policy to be flown is the best one the optimisation found, or the previous policy when no evaluation
+    of ``J`` was finite (every one failed, e.g. a Cholesky of an extreme predicted covariance). It is flown
+    either way, since its flight brings the data that the next model fit needs; only its prediction is then
+    missing, and a :class:`~sb3_pilco.common.warnings.PILCONumericalWarning` says so.
+    """
+    try:
+        with torch.no_grad():
+            traj = problem.trajectory(policy)
+    except PILCONumericalError as err:
+        warnings.warn(
+            f"the predicted trajectory of the policy to be flown could not be computed ({err}); it is flown "
+            "without a prediction (its predicted cost is NaN in the logs and the flight log)",
+            PILCONumericalWarning,
+            stacklevel=3,
+        )
+        return np.full(horizon, np.nan), np.full(horizon, np.nan)
+    cost_mean = traj.cost_mean.detach().cpu().numpy().astype(np.float64).reshape(horizon, -1)[:, 0]
+    cost_var = traj.cost_var.detach().cpu().numpy().astype(np.float64).reshape(horizon, -1)[:, 0]
+    return cost_mean, np.maximum(cost_var, 0)
+
+
 def stall_settings(algo: PILCO) -> dict[str, Any]:
     """``minimise_lbfgs``'s stall rule from ``policy_opt_stall`` (none when it is None)."""
     stall = algo.policy_opt_stall
@@ -197,12 +223,7 @@ def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
         **stall_settings(algo),
     )
     algo.policy.set_training_mode(False)
-    with torch.no_grad():
-        traj = problem.trajectory(algo.policy)
-    cost_mean = traj.cost_mean.detach().cpu().numpy().astype(np.float64).reshape(horizon, -1)[:, 0]
-    cost_var = np.maximum(
-        traj.cost_var.detach().cpu().numpy().astype(np.float64).reshape(horizon, -1)[:, 0], 0
-    )
+    cost_mean, cost_var = predicted_cost(problem, algo.policy, horizon)
     algo.last_prediction = {"cost_mean": cost_mean, "cost_var": cost_var}
     record_policy_optimisation(
         algo.logger,

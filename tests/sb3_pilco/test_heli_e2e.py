@@ -1,11 +1,11 @@
 """End-to-end: PILCO learns to fly HeliCompetition-v0 (MDP 0) longer than random actions within 3 trials.
 
-The default selection runs the library defaults (no prior knowledge) with cut budgets; the ``expensive``
-test runs them unchanged to the first 10-minute flight.
+The default selection runs the user story with the library defaults unchanged (no prior knowledge) for three
+trials, and the known-cost path with cut budgets; the ``expensive`` tests run the defaults to the first
+10-minute flight.
 
-Random actions crash the helicopter in about 3 steps (0.3 s). After 100 random transitions, three trials with
-the growing horizon H = 5, 10, 15 must give a third flight that is clearly longer. The budgets are cut so the
-test takes about a minute on 2 cores; the full learning runs are ``examples/fly_helicopter.py``.
+Random actions crash the helicopter in about 3 steps (0.3 s). The full learning runs are
+``examples/fly_helicopter.py`` and ``benchmarks/pilco_learn.py``.
 """
 
 from __future__ import annotations
@@ -48,24 +48,42 @@ def random_flight_lengths(n: int = 200, seed: int = 0) -> np.ndarray:
     return np.array(lengths)
 
 
-def test_defaults_learn_longer_flights_on_a_tiny_budget():
-    """The default (no prior knowledge: learned reward model, pessimistic cost) path, with cut budgets."""
+class StopAfterTrials(BaseCallback):
+    """End ``learn()`` after ``n`` trials (flights of a learned policy)."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.n, self.trials = n, 0
+
+    def _on_step(self) -> bool:
+        if self.locals["phase"] == "trial" and bool(self.locals["dones"][0]):
+            self.trials += 1
+        return self.trials < self.n
+
+
+#: the first three flights of ``PILCO("MlpPolicy", MDP 0, seed=0)`` with the defaults, as the committed
+#: learning record has them (``benchmarks/results/pilco_learn/precondition_seed0_a.json``, commit c944f92,
+#: ``benchmarks/pilco_learn.py``, the same construction and one ``learn`` call)
+RECORDED_FIRST_FLIGHTS = [8, 38, 10]
+
+
+def test_the_user_story_with_the_real_defaults():
+    """``PILCO("MlpPolicy", env, seed=0).learn(...)`` on MDP 0, unchanged defaults, three trials.
+
+    What is learned does not depend on the threads (``n_threads``, ``test_deterministic.py``), so the flights
+    are those of the committed record to the step. Random actions crash in about 3 steps; the learned flights
+    are longer from the first.
+    """
     random_mean = random_flight_lengths().mean()
     assert 2.0 < random_mean < 5.0  # "crash in about 3 steps"
     lengths = TrialLengths()
-    model = PILCO(
-        "MlpPolicy", gym.make("HeliCompetition-v0", mdp=0), policy_opt_iters=10, gp_train_iters=30, seed=0
-    )
+    model = PILCO("MlpPolicy", gym.make("heli_gym:HeliCompetition-v0", mdp=0), seed=0)
     assert model.uses_reward_model and model.cost_transform == "pessimistic"
-    model.learn(total_timesteps=101, callback=lengths)
-    while model.n_trials < 3:
-        model.learn(total_timesteps=1, callback=lengths, reset_num_timesteps=False)
-    assert [entry["length"] for entry in model.flight_log] == lengths.lengths
-    first, *later = lengths.lengths
-    assert max(later) > first, f"trial lengths {lengths.lengths}: the learned flights did not get longer"
-    assert lengths.lengths[-1] >= 3 * random_mean, (
-        f"trial lengths {lengths.lengths} vs random {random_mean:.1f}"
-    )
+    model.learn(10**9, callback=[lengths, StopAfterTrials(3)])
+    assert [int(entry["length"]) for entry in model.flight_log] == lengths.lengths
+    assert lengths.lengths == RECORDED_FIRST_FLIGHTS
+    assert min(lengths.lengths) > 2 * random_mean
+    assert [int(entry["horizon"]) for entry in model.flight_log] == [5, 15, 25]
 
 
 @pytest.mark.expensive

@@ -174,3 +174,27 @@ def test_policy_opt_stall_ends_the_optimisation_at_its_best_point(fitted):
 def test_policy_opt_stall_rejects_bad_settings(stall):
     with pytest.raises(ValueError, match="policy_opt_stall"):
         PILCO("LinearPolicy", pendulum(), policy_opt_stall=stall, **tiny_pilco())
+
+
+def test_a_policy_without_a_finite_j_is_flown_without_a_prediction(fitted, monkeypatch):
+    """Every rollout fails (a Cholesky of an extreme covariance): the previous policy is kept, its prediction
+    is NaN with a warning, and the loop goes on instead of ending ``learn()`` with the error."""
+    from sb3_pilco.common.warnings import PILCONumericalError, PILCONumericalWarning
+
+    def failing(self, policy, *, checkpoint=False):
+        raise PILCONumericalError("Cholesky of B failed (injected)")
+
+    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    monkeypatch.setattr(planning.PlanningProblem, "trajectory", failing)
+    try:
+        with pytest.warns(PILCONumericalWarning, match="flown without a prediction"):
+            result = planning.optimise_policy(fitted, 4)
+        kept = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    finally:
+        fitted.policy.load_state_dict(saved)
+    assert result.evaluations == 0 and result.best_value == np.inf
+    assert all(torch.equal(kept[k], saved[k]) for k in saved)  # the previous policy, not a perturbed one
+    assert np.isnan(fitted.last_prediction["cost_mean"]).all() and fitted.last_prediction[
+        "cost_mean"
+    ].shape == (4,)
+    assert np.isnan(fitted.last_prediction["cost_var"]).all()
