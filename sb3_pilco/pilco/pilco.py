@@ -92,8 +92,9 @@ class PILCO(BaseAlgorithm):
         optimisation spends its budget.
     :param policy_opt_precondition: search over the policy parameters in units of the spread of the policy
         input over the data (gains per input std, RBF centres in input stds; a diagonal change of variables,
-        :meth:`~sb3_pilco.pilco.policies.PILCOPolicy.optimisation_scales`). The same J in fewer evaluations;
-        False: the parameters' own units, as pilco-matlab.
+        :meth:`~sb3_pilco.pilco.policies.PILCOPolicy.optimisation_scales`). It reaches the same J in fewer
+        evaluations, but learned in more flights on three of ten MDPs (see the docs), so it is off by default
+        (the parameters' own units, as pilco-matlab).
     :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions: an int (default
         300), ``"auto"`` (``n_inducing``: once the data outgrow the inducing set, as pilco-matlab's ``N > M``;
         cheaper, but it learned in more flights on MDPs 1, 5 and 6, see the docs) or None (never).
@@ -153,7 +154,7 @@ class PILCO(BaseAlgorithm):
         policy_opt_max_evals: int | None = None,
         policy_restarts: int = 2,
         policy_opt_stall: tuple[int, float] | None = None,
-        policy_opt_precondition: bool = True,
+        policy_opt_precondition: bool = False,
         sparse_threshold: int | str | None = 300,
         n_inducing: int = 200,
         gp_kwargs: dict[str, Any] | None = None,

@@ -212,16 +212,33 @@ def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
     if algo.policy_opt_precondition:
         scales = algo.policy.optimisation_scales(torch.as_tensor(algo.dataset.observations, dtype=DTYPE))
     algo.policy.set_training_mode(True)
-    result = minimise_lbfgs(
-        lambda: problem.trajectory(algo.policy, checkpoint=algo.gradient_checkpointing).total,
-        algo.policy,
-        lr=lr,
-        max_iter=algo.policy_opt_iters,
-        max_evals=algo.policy_opt_max_evals,
-        max_restarts=algo.policy_restarts,
-        scales=scales,
-        **stall_settings(algo),
-    )
+
+    def minimise() -> OptimisationResult:
+        return minimise_lbfgs(
+            lambda: problem.trajectory(algo.policy, checkpoint=algo.gradient_checkpointing).total,
+            algo.policy,
+            lr=lr,
+            max_iter=algo.policy_opt_iters,
+            max_evals=algo.policy_opt_max_evals,
+            max_restarts=algo.policy_restarts,
+            scales=scales,
+            **stall_settings(algo),
+        )
+
+    result = minimise()
+    if result.evaluations == 0:
+        # J was not finite at the previous policy, nor at its perturbations: that policy would be flown
+        # again and again. Start once more from a fresh controller, as the first optimisation of a run does
+        # (MC-PILCO re-initialises the policy "in case of NaN cost").
+        warnings.warn(
+            "no finite J at the previous policy or its perturbations; optimising a freshly initialised "
+            "controller instead",
+            PILCONumericalWarning,
+            stacklevel=2,
+        )
+        algo.policy.reset_controller(start_dist.mean, start_dist.cov)
+        algo.policy.set_training_mode(True)
+        result = minimise()
     algo.policy.set_training_mode(False)
     cost_mean, cost_var = predicted_cost(problem, algo.policy, horizon)
     algo.last_prediction = {"cost_mean": cost_mean, "cost_var": cost_var}

@@ -32,12 +32,12 @@ SMOKE_RANDOM_STEPS = 30  # the smoke budget's n_initial_transitions, flown with 
 GIF_STRIDE, GIF_SIZE = 20, 240  # fly_helicopter.Args defaults: one frame every 20 steps, 240 x 240 pixels
 GIF_SEED_OFFSET = 1000  # the GIF flight's env seed is the run's seed + 1000 (fly_helicopter.fly_and_render)
 CONTROL_PERIOD_S = 0.1
-#: the smoke run's outcome: both trials crash (after 7 and 20 steps), so no full flight, and the GIF
-#: flight of the final policy crashes after 18 steps
-SMOKE_TRIAL_LENGTHS = [7, 20]
-SMOKE_LAST_RETURN = -10457968.461763963
-SMOKE_GIF_FLIGHT_STEPS = 18
-SMOKE_GIF_FLIGHT_RETURN = -10461401.150643632
+#: the smoke run's outcome: both trials crash (after 7 and 11 steps), so no full flight, and the GIF
+#: flight of the final policy crashes after 11 steps
+SMOKE_TRIAL_LENGTHS = [7, 11]
+SMOKE_LAST_RETURN = -10473454.271601364
+SMOKE_GIF_FLIGHT_STEPS = 11
+SMOKE_GIF_FLIGHT_RETURN = -10473454.380153434
 #: relative tolerance of the pinned returns: float64 sums of rewards of order 1e7, which another CPU or BLAS
 #: may round differently; a crash one step earlier or later moves a return by the crash penalty per step,
 #: P ≈ 1749 (spec §6), i.e. by 1.7e-4 relative

@@ -106,17 +106,32 @@ def test_optimise_policy_is_the_plain_optimisation_of_the_rollout(fitted):
             max_iter=fitted.policy_opt_iters,
             max_evals=fitted.policy_opt_max_evals,
             max_restarts=fitted.policy_restarts,
-            scales=fitted.policy.optimisation_scales(torch.as_tensor(fitted.dataset.observations)),
         )
     finally:
         fitted.policy.set_training_mode(False)
         fitted.policy.load_state_dict(saved)
-    assert fitted.policy_opt_precondition
+    assert not fitted.policy_opt_precondition  # the default
     assert result.values == plain.values  # exactly
 
 
-def test_policy_opt_precondition_false_searches_the_parameters_own_units(fitted):
-    """Off, the optimisation is minimise_lbfgs without scales; on, another search from the same start."""
+def minimise_from_the_same_start(fitted, saved, scales):
+    """minimise_lbfgs of the rollout as optimise_policy runs it, from ``saved`` perturbed as below."""
+    fitted.policy.load_state_dict(saved)
+    perturbed(fitted, 0.5, seed=5)
+    return minimise_lbfgs(
+        lambda: planning.predict_trajectory(fitted, 4).total,
+        fitted.policy,
+        lr=float(fitted.lr_schedule(fitted._current_progress_remaining)),
+        max_iter=fitted.policy_opt_iters,
+        max_evals=fitted.policy_opt_max_evals,
+        max_restarts=fitted.policy_restarts,
+        scales=scales,
+    )
+
+
+def test_policy_opt_precondition_searches_in_scaled_coordinates(fitted):
+    """Off, the optimisation is minimise_lbfgs without scales; on, with the policy's scales: another search
+    from the same start."""
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
     results = {}
     try:
@@ -125,22 +140,16 @@ def test_policy_opt_precondition_false_searches_the_parameters_own_units(fitted)
             fitted.policy.load_state_dict(saved)
             perturbed(fitted, 0.5, seed=5)
             results[on] = planning.optimise_policy(fitted, 4)
-        fitted.policy.load_state_dict(saved)
-        perturbed(fitted, 0.5, seed=5)
         fitted.policy.set_training_mode(True)
-        plain = minimise_lbfgs(
-            lambda: planning.predict_trajectory(fitted, 4).total,
-            fitted.policy,
-            lr=float(fitted.lr_schedule(fitted._current_progress_remaining)),
-            max_iter=fitted.policy_opt_iters,
-            max_evals=fitted.policy_opt_max_evals,
-            max_restarts=fitted.policy_restarts,
-        )
+        plain = minimise_from_the_same_start(fitted, saved, scales=None)
+        scales = fitted.policy.optimisation_scales(torch.as_tensor(fitted.dataset.observations))
+        scaled = minimise_from_the_same_start(fitted, saved, scales=scales)
     finally:
-        fitted.policy_opt_precondition = True
+        fitted.policy_opt_precondition = False
         fitted.policy.set_training_mode(False)
         fitted.policy.load_state_dict(saved)
     assert results[False].values == plain.values
+    assert results[True].values == scaled.values
     assert results[True].values[0] == results[False].values[0]  # the same start
     assert results[True].values != results[False].values  # another search
     for result in results.values():
@@ -177,8 +186,8 @@ def test_policy_opt_stall_rejects_bad_settings(stall):
 
 
 def test_a_policy_without_a_finite_j_is_flown_without_a_prediction(fitted, monkeypatch):
-    """Every rollout fails (a Cholesky of an extreme covariance): the previous policy is kept, its prediction
-    is NaN with a warning, and the loop goes on instead of ending ``learn()`` with the error."""
+    """Every rollout fails (a Cholesky of an extreme covariance), for a fresh controller too: that fresh
+    controller is flown, its prediction is NaN with a warning, and ``learn()`` is not ended by the error."""
     from sb3_pilco.common.warnings import PILCONumericalError, PILCONumericalWarning
 
     def failing(self, policy, *, checkpoint=False):
@@ -187,14 +196,47 @@ def test_a_policy_without_a_finite_j_is_flown_without_a_prediction(fitted, monke
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
     monkeypatch.setattr(planning.PlanningProblem, "trajectory", failing)
     try:
-        with pytest.warns(PILCONumericalWarning, match="flown without a prediction"):
+        with torch.no_grad():
+            fitted.policy.controller.controller.weight.fill_(5.0)
+        with (
+            pytest.warns(PILCONumericalWarning, match="freshly initialised controller"),
+            pytest.warns(PILCONumericalWarning, match="flown without a prediction"),
+        ):
             result = planning.optimise_policy(fitted, 4)
-        kept = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+        weight = fitted.policy.controller.controller.weight.detach().clone()
+        bias = fitted.policy.controller.controller.bias.detach().clone()
     finally:
         fitted.policy.load_state_dict(saved)
     assert result.evaluations == 0 and result.best_value == np.inf
-    assert all(torch.equal(kept[k], saved[k]) for k in saved)  # the previous policy, not a perturbed one
-    assert np.isnan(fitted.last_prediction["cost_mean"]).all() and fitted.last_prediction[
-        "cost_mean"
-    ].shape == (4,)
+    assert float(weight.abs().max()) < 0.1 and not bias.any()  # W ~ 0.01 N(0, 1), b = 0: a fresh controller
+    assert fitted.last_prediction["cost_mean"].shape == (4,)
+    assert np.isnan(fitted.last_prediction["cost_mean"]).all()
     assert np.isnan(fitted.last_prediction["cost_var"]).all()
+
+
+def test_a_policy_without_a_finite_j_is_replaced_by_a_fresh_controller(fitted, monkeypatch):
+    """J fails wherever a gain is large (an extreme predicted covariance): from a policy with large gains,
+    whose perturbations fail too, the optimisation starts again from a freshly initialised controller."""
+    from sb3_pilco.common.warnings import PILCONumericalError, PILCONumericalWarning
+
+    real = planning.PlanningProblem.trajectory
+
+    def fails_for_large_gains(self, policy, *, checkpoint=False):
+        if max(float(p.detach().abs().max()) for p in policy.parameters()) > 2.0:
+            raise PILCONumericalError("Cholesky of B failed (injected)")
+        return real(self, policy, checkpoint=checkpoint)
+
+    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    monkeypatch.setattr(planning.PlanningProblem, "trajectory", fails_for_large_gains)
+    try:
+        with torch.no_grad():
+            fitted.policy.controller.controller.weight.fill_(5.0)
+        with pytest.warns(PILCONumericalWarning, match="freshly initialised controller"):
+            result = planning.optimise_policy(fitted, 4)
+        weight = fitted.policy.controller.controller.weight.detach().clone()
+    finally:
+        fitted.policy.load_state_dict(saved)
+    assert result.evaluations >= 2 and np.isfinite(result.best_value)
+    assert result.best_value <= result.initial_value
+    assert float(weight.abs().max()) <= 2.0
+    assert np.isfinite(fitted.last_prediction["cost_mean"]).all()
