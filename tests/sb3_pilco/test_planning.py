@@ -90,34 +90,10 @@ def test_flight_log_counts_the_evaluations(fitted):
     )
 
 
-def test_optimise_policy_is_the_plain_optimisation_of_the_rollout(fitted):
-    """The problem formed once gives the J, at every evaluation, of a rollout formed afresh each time."""
-    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
-    try:
-        perturbed(fitted, 0.5, seed=3)
-        start = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
-        result = planning.optimise_policy(fitted, 4)
-        fitted.policy.load_state_dict(start)
-        fitted.policy.set_training_mode(True)
-        plain = minimise_lbfgs(
-            lambda: planning.predict_trajectory(fitted, 4).total,
-            fitted.policy,
-            lr=float(fitted.lr_schedule(fitted._current_progress_remaining)),
-            max_iter=fitted.policy_opt_iters,
-            max_evals=fitted.policy_opt_max_evals,
-            max_restarts=fitted.policy_restarts,
-        )
-    finally:
-        fitted.policy.set_training_mode(False)
-        fitted.policy.load_state_dict(saved)
-    assert not fitted.policy_opt_precondition  # the default
-    assert result.values == plain.values  # exactly
-
-
-def minimise_from_the_same_start(fitted, saved, scales):
-    """minimise_lbfgs of the rollout as optimise_policy runs it, from ``saved`` perturbed as below."""
-    fitted.policy.load_state_dict(saved)
-    perturbed(fitted, 0.5, seed=5)
+def plain_minimise(fitted, start, scales=None):
+    """minimise_lbfgs of a rollout formed afresh at each evaluation, with optimise_policy's settings, from
+    the policy parameters ``start``."""
+    fitted.policy.load_state_dict(start)
     return minimise_lbfgs(
         lambda: planning.predict_trajectory(fitted, 4).total,
         fitted.policy,
@@ -129,21 +105,38 @@ def minimise_from_the_same_start(fitted, saved, scales):
     )
 
 
+def test_optimise_policy_is_the_plain_optimisation_of_the_rollout(fitted):
+    """The problem formed once gives the J, at every evaluation, of a rollout formed afresh each time."""
+    saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+    try:
+        perturbed(fitted, 0.5, seed=3)
+        start = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
+        result = planning.optimise_policy(fitted, 4)
+        fitted.policy.set_training_mode(True)
+        plain = plain_minimise(fitted, start)
+    finally:
+        fitted.policy.set_training_mode(False)
+        fitted.policy.load_state_dict(saved)
+    assert not fitted.policy_opt_precondition  # the default
+    assert result.values == plain.values  # exactly
+
+
 def test_policy_opt_precondition_searches_in_scaled_coordinates(fitted):
     """Off, the optimisation is minimise_lbfgs without scales; on, with the policy's scales: another search
     from the same start."""
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
     results = {}
     try:
+        perturbed(fitted, 0.5, seed=5)
+        start = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
         for on in (True, False):
             fitted.policy_opt_precondition = on
-            fitted.policy.load_state_dict(saved)
-            perturbed(fitted, 0.5, seed=5)
+            fitted.policy.load_state_dict(start)
             results[on] = planning.optimise_policy(fitted, 4)
         fitted.policy.set_training_mode(True)
-        plain = minimise_from_the_same_start(fitted, saved, scales=None)
+        plain = plain_minimise(fitted, start)
         scales = fitted.policy.optimisation_scales(torch.as_tensor(fitted.dataset.observations))
-        scaled = minimise_from_the_same_start(fitted, saved, scales=scales)
+        scaled = plain_minimise(fitted, start, scales)
     finally:
         fitted.policy_opt_precondition = False
         fitted.policy.set_training_mode(False)

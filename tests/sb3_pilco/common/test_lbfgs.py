@@ -208,7 +208,7 @@ def test_a_failure_backs_off_in_scaled_coordinates():
     run = lbfgs.run(max_iter=20, max_eval=40)
     lbfgs.restore_best()
     assert run.failure is None and lbfgs.failed_evaluations >= 1
-    assert abs(float(w) - 1.5) < 1e-6
+    assert abs(float(w.detach()) - 1.5) < 1e-6
 
 
 @pytest.mark.parametrize(
