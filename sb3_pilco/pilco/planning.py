@@ -163,10 +163,10 @@ def predict_trajectory(algo: PILCO, horizon: int, *, checkpoint: bool = False) -
 def predicted_cost(problem: PlanningProblem, policy: object, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """``(H,)`` predicted mean and variance of the cost of ``policy``, NaN where they cannot be computed.
 
-    The policy to be flown is the best one the optimisation found, or the previous policy when no evaluation
-    of ``J`` was finite (every one failed, e.g. a Cholesky of an extreme predicted covariance). It is flown
-    either way, since its flight brings the data that the next model fit needs; only its prediction is then
-    missing, and a :class:`~sb3_pilco.common.warnings.PILCONumericalWarning` says so.
+    The policy to be flown is the best one the optimisation found, or a fresh controller when no evaluation
+    of ``J`` was finite even from there (every one failed, e.g. a Cholesky of an extreme predicted
+    covariance). It is flown either way, since its flight brings the data that the next model fit needs; only
+    its prediction is then missing, and a :class:`~sb3_pilco.common.warnings.PILCONumericalWarning` says so.
     """
     try:
         with torch.no_grad():
