@@ -26,7 +26,7 @@ Per case (trial ``k``, horizon ``H``, threads ``T``), in a subprocess of its own
 * with ``--optimise k:H --variant NAME=JSON ... --rounds R``: instead, ``R`` rounds of whole optimisations,
   each variant (PILCO settings such as ``n_threads`` or ``policy_opt_stall``) once per round, in turn, from
   the same warm start: speeds compared as ratios within one run;
-* with ``--optimise k:H``: one whole optimisation by :func:`sb3_pilco.pilco.planning.optimise_policy`, warm
+* with ``--optimise k:H``: one whole optimisation by :meth:`PILCO._optimise_policy` (as ``learn()``), warm
   from the run's policy (and from a fresh policy with ``--cold``), with J at every evaluation
   (``values``; the best so far is their running minimum), its wall time and the optimiser's bookkeeping
   (wall time less the evaluations).
@@ -243,10 +243,8 @@ def optimise_with(algo: Any, horizon: int, settings: dict[str, Any]) -> dict[str
 
 def optimise(algo: Any, horizon: int) -> dict[str, Any]:
     """One optimisation as ``learn()`` runs it; the policy is restored afterwards."""
-    from sb3_pilco.pilco import planning
-
     saved = copy.deepcopy(algo.policy.state_dict())
-    result = planning.optimise_policy(algo, horizon)
+    result = algo._optimise_policy(horizon)  # as learn() optimises
     algo.policy.load_state_dict(saved)
     return {
         "seconds": result.seconds,

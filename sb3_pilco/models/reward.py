@@ -26,6 +26,7 @@ from sb3_pilco.common.numerics import DTYPE
 from sb3_pilco.common.warnings import PILCOInputWarning
 from sb3_pilco.models._validation import as_float64_matrix
 from sb3_pilco.models.gp import DynamicsGP
+from sb3_pilco.moment_matching.gp_prediction import gp_posterior_moments
 
 #: Reward scale r₀ used by the report (§4.1, figures 12 and 15: ``r_0 = 10``).
 DEFAULT_R0 = 10.0
@@ -232,8 +233,6 @@ class RewardModel(DynamicsGP):
         ``(..., 1)``, cov ``(..., 1, 1)`` and cross ``(..., D, 1)``. It keeps the posterior of the current
         hyperparameters and data: form a new one after a refit.
         """
-        from sb3_pilco.moment_matching import gp_posterior_moments
-
         posterior = self.posterior()
 
         def block(mean: torch.Tensor, cov: torch.Tensor) -> Any:

@@ -56,6 +56,7 @@ def upgrade_saved_state(algo: PILCO) -> None:
     """Convert the legacy attributes of a loaded zip (no-op for current zips)."""
     state = algo.__dict__
     _rename_attributes(state)
+    state.pop("_phase_seconds", None)  # older zips kept the last iteration's times on the model
     if "data_obs" in state:
         _upgrade_data_arrays(algo)
 
@@ -88,4 +89,3 @@ def _upgrade_data_arrays(algo: PILCO) -> None:
         if reward_targets is not None:
             algo._fit_state["reward_targets"] = np.asarray(reward_targets)
     state.setdefault("flight_log", [])
-    state.setdefault("_phase_seconds", {"model_fit_s": 0.0, "policy_opt_s": 0.0, "policy_opt_evals": 0.0})

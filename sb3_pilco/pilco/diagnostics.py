@@ -10,7 +10,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import torch
@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from sb3_pilco.pilco.experience import Flight
     from sb3_pilco.pilco.pilco import PILCO
 
-__all__ = ["FLIGHT_LOG_KEYS", "flight_nlpd", "flight_record", "predictive_var", "reward_nlpd"]
+__all__ = ["FLIGHT_LOG_KEYS", "PhaseTimes", "flight_nlpd", "flight_record", "predictive_var", "reward_nlpd"]
 
 _CHUNK = 500  # rows per batched GP prediction along a flight
 
@@ -47,6 +47,14 @@ FLIGHT_LOG_KEYS = (
     "policy_opt_evals",  # evaluations of J + ∇J in its optimisation (0 on re-flights)
     "flight_s",  # wall time of the flight itself
 )
+
+
+class PhaseTimes(NamedTuple):
+    """What an iteration spent before its flights: model fit and policy optimisation (``flight_log``)."""
+
+    model_fit_s: float = 0.0  # wall time of the model fit(s)
+    policy_opt_s: float = 0.0  # wall time of the policy optimisation
+    policy_opt_evals: float = 0.0  # evaluations of J + ∇J in it
 
 
 def _along(algo: PILCO, data: TransitionDataset, fn: Callable[..., torch.Tensor]) -> np.ndarray:
@@ -90,17 +98,27 @@ def _mean(values: np.ndarray | None) -> float:
 
 
 def flight_record(
-    algo: PILCO, flight: Flight, nlpd: np.ndarray | None, *, accepted: bool, rerun: int
+    algo: PILCO,
+    flight: Flight,
+    *,
+    nlpd: np.ndarray | None,
+    real_cost: np.ndarray,
+    accepted: bool,
+    rerun: int,
+    phase: PhaseTimes,
 ) -> dict[str, float]:
-    """One ``flight_log`` entry (:data:`FLIGHT_LOG_KEYS`) for a flight that has just been flown.
+    """One ``flight_log`` entry (:data:`FLIGHT_LOG_KEYS`) for a flight that has just been flown and counted.
 
-    ``nlpd`` is None (``nlpd_mean`` NaN) for a rejected re-flight with ``data_selection="first"``, where
-    PILCO does not compute it.
+    :param nlpd: ``(T,)`` NLPD of its transitions, or None (``nlpd_mean`` NaN) for a rejected re-flight with
+        ``data_selection="first"``, where PILCO does not compute it.
+    :param real_cost: ``(T,)`` planning cost of each observed state
+        (:func:`~sb3_pilco.pilco.planning.real_cost`).
+    :param phase: the iteration's model fit and optimisation; recorded on its first flight, 0 on re-flights.
     """
     pred = algo.last_prediction
-    cost = planning.real_cost(algo, flight.data) if flight.length else np.zeros(0)
-    real = planning.cost_over_horizon(cost, algo.last_horizon)
-    first = rerun == 0
+    real = planning.cost_over_horizon(real_cost, algo.last_horizon)
+    if rerun:
+        phase = PhaseTimes()
     record = {
         "trial": float(algo.n_trials),
         "optimisation": float(algo.n_policy_optimisations),
@@ -116,9 +134,9 @@ def flight_record(
         "reward_nlpd_mean": _mean(reward_nlpd(algo, flight.data)),
         "dataset_size": float(algo.dataset_size),
         "timesteps": float(algo.num_timesteps),
-        "model_fit_s": algo._phase_seconds["model_fit_s"] if first else 0.0,
-        "policy_opt_s": algo._phase_seconds["policy_opt_s"] if first else 0.0,
-        "policy_opt_evals": algo._phase_seconds.get("policy_opt_evals", 0.0) if first else 0.0,
+        "model_fit_s": float(phase.model_fit_s),
+        "policy_opt_s": float(phase.policy_opt_s),
+        "policy_opt_evals": float(phase.policy_opt_evals),
         "flight_s": float(flight.wall_s),
     }
     assert tuple(record) == FLIGHT_LOG_KEYS

@@ -6,14 +6,12 @@ A *trial* is every flight of a learned policy, each ``ΔN_l`` re-flight included
 episodes are not trials. What a flight adds to the data set is chosen by
 :func:`~sb3_pilco.pilco.data_selection.select_transitions` (``ΔN_u``, report §4.3.3 and §4.4).
 
-Callbacks: ``on_rollout_start`` before a rollout, ``on_step`` after every real step, and ``on_rollout_end``
-once the rollout's data is in the data set, as in SB3's collectors: for a trial after :func:`add_flight` and
-its ``flight_log`` entry (:func:`run_trials`), so a callback that saves the model there
-(:class:`~sb3_pilco.pilco.callbacks.CheckpointEveryTrial`) saves the flight too. After a stop it is skipped,
-as in SB3.
-
-These functions are PILCO internals: like SB3's own collectors they read and write the algorithm's
-bookkeeping (``_last_obs``, ``_last_episode_starts``, ``_episode_num``, ``_update_info_buffer``).
+These functions fly and return what they flew; the loop (:class:`~sb3_pilco.pilco.pilco.PILCO`) stores it:
+the data set, the start states, the trial count and the ``flight_log``. Only SB3's own step bookkeeping
+(``num_timesteps``, ``_last_obs``, ``_last_episode_starts``, ``_episode_num``, ``_update_info_buffer``) is
+written here, by :func:`env_step`, as SB3's collectors write it. Callbacks get ``on_step`` after every real
+step from here, and ``on_rollout_start`` / ``on_rollout_end`` from the loop, ``on_rollout_end`` once the
+rollout's data is stored.
 """
 
 from __future__ import annotations
@@ -31,20 +29,19 @@ from sb3_pilco.common.numerics import DTYPE
 from sb3_pilco.models.data import TransitionDataset
 from sb3_pilco.pilco._validation import check_finite
 from sb3_pilco.pilco.data_selection import select_transitions
-from sb3_pilco.pilco.diagnostics import flight_nlpd, flight_record
 
 if TYPE_CHECKING:
     from sb3_pilco.pilco.pilco import PILCO
 
 __all__ = [
     "Flight",
+    "RandomData",
     "Step",
-    "add_flight",
     "collect_random",
     "ensure_episode_start",
     "env_step",
     "fly",
-    "run_trials",
+    "selected_transitions",
 ]
 
 
@@ -71,6 +68,27 @@ class Flight:
     def episode_return(self) -> float:
         """The sum of the env's rewards over the flight."""
         return float(self.data.rewards.sum())
+
+    @property
+    def start(self) -> np.ndarray:
+        """``(D,)`` its first observation, a start state (every flight begins an episode)."""
+        return self.data.observations[0]
+
+
+@dataclass
+class RandomData:
+    """The random episodes of one random-data phase; each one starts an episode.
+
+    ``episodes`` are in order, the last one cut short when the data set was full or a callback stopped.
+    """
+
+    episodes: list[TransitionDataset]
+    keep_going: bool  # False when a callback asked to stop
+
+    @property
+    def starts(self) -> np.ndarray:
+        """``(K, D)`` the first observation of each episode."""
+        return np.array([episode.observations[0] for episode in self.episodes])
 
 
 class Step(NamedTuple):
@@ -108,7 +126,6 @@ def env_step(
     obs = np.asarray(algo._last_obs)[0].astype(np.float64)
     if bool(algo._last_episode_starts[0]):  # type: ignore[index]
         check_finite(obs, None, "at reset")
-        algo.start_states = np.concatenate((algo.start_states, obs[None]), axis=0)
     new_obs, rewards, dones, infos = algo.env.step(action[None])
     algo.num_timesteps += algo.env.num_envs
     done = bool(dones[0])
@@ -154,16 +171,16 @@ class _Episode:
         return out
 
 
-def collect_random(algo: PILCO, callback: BaseCallback) -> bool:
-    """Uniform random actions until the data set holds ``n_initial_transitions`` (reset after each crash).
+def collect_random(algo: PILCO, callback: BaseCallback) -> RandomData:
+    """Uniform random actions until ``n_initial_transitions`` are collected (reset after each crash).
 
-    Each random episode is stored under its own episode id. :return: False if a callback asked to stop.
+    The phase starts at an episode start (:func:`ensure_episode_start`); each episode is one entry of the
+    result, to be stored under its own episode id.
     """
     assert isinstance(algo.action_space, spaces.Box)
-    ensure_episode_start(algo)
-    callback.on_rollout_start()
     keep_going = True
     need = algo.n_initial_transitions - len(algo.dataset)
+    episodes: list[TransitionDataset] = []
     episode, length, collected = _Episode(), 0, 0
     while collected < need and keep_going:
         action = np.asarray(algo.action_space.sample(), dtype=algo.action_space.dtype)
@@ -173,22 +190,18 @@ def collect_random(algo: PILCO, callback: BaseCallback) -> bool:
         collected += 1
         length = 0 if step.done else length + 1
         if step.done or collected == need or not keep_going:
-            algo.dataset.extend_episode(episode.to_dataset(algo.dataset))
+            episodes.append(episode.to_dataset(algo.dataset))
             episode = _Episode()
-    if keep_going:
-        callback.on_rollout_end()
-    return keep_going
+    return RandomData(episodes, keep_going)
 
 
 def fly(algo: PILCO, callback: BaseCallback) -> Flight:
-    """Fly the current (deterministic) policy for one episode: a trial.
+    """Fly the current (deterministic) policy for one episode, from an episode start: a trial.
 
-    Calls ``on_rollout_start`` and ``on_step``; :func:`run_trials` calls ``on_rollout_end`` once the flight's
-    data is stored.
+    The caller resets first (:func:`ensure_episode_start`) and calls ``on_rollout_start``; ``on_step`` runs
+    after every step.
     """
     assert isinstance(algo.action_space, spaces.Box)
-    ensure_episode_start(algo)
-    callback.on_rollout_start()
     start = time.perf_counter()
     episode = _Episode()
     step = None
@@ -211,35 +224,8 @@ def fly(algo: PILCO, callback: BaseCallback) -> Flight:
     )
 
 
-def add_flight(algo: PILCO, flight: Flight, nlpd: np.ndarray | None) -> int:
-    """Add at most ``ΔN_u`` transitions of the flight (first ones, or highest NLPD); return how many."""
+def selected_transitions(algo: PILCO, flight: Flight, nlpd: np.ndarray | None) -> TransitionDataset:
+    """The at most ``ΔN_u`` transitions of the flight to add: the first ones, or those of highest NLPD."""
     mode = algo.data_selection if nlpd is not None else "first"
     idx = select_transitions(flight.length, algo.max_new_transitions, mode=mode, nlpd=nlpd)
-    algo.dataset.extend_episode(flight.data.select(idx))
-    return len(idx)
-
-
-def run_trials(algo: PILCO, callback: BaseCallback) -> tuple[Flight, np.ndarray | None, int, int]:
-    """Fly the policy; re-fly while shorter than ``ΔN_l`` (at most ``max_reruns`` times); add the data.
-
-    ``on_rollout_end`` follows each flight once its data is added and its ``flight_log`` entry written;
-    the callback's ``locals`` then also hold ``flight``, ``accepted`` and ``n_flights``.
-
-    :return: ``(accepted flight, its NLPD (T,) or None, flights flown, transitions added)``.
-    """
-    min_length = algo.min_trial_length if algo.min_trial_length is not None else algo.last_horizon
-    n_flights = added = 0
-    while True:
-        flight = fly(algo, callback)
-        algo.n_trials += 1
-        n_flights += 1
-        accepted = flight.length >= min_length or n_flights > algo.max_reruns or flight.stopped
-        nlpd = flight_nlpd(algo, flight.data) if (accepted or algo.data_selection == "nlpd") else None
-        if accepted or algo.keep_short_flights:
-            added += add_flight(algo, flight, nlpd)
-        algo.flight_log.append(flight_record(algo, flight, nlpd, accepted=accepted, rerun=n_flights - 1))
-        if not flight.stopped:  # the flight's data is stored: end the rollout (SB3 skips it after a stop)
-            callback.update_locals(locals())
-            callback.on_rollout_end()
-        if accepted:
-            return flight, nlpd, n_flights, added
+    return flight.data.select(idx)

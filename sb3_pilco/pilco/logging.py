@@ -15,6 +15,9 @@ from stable_baselines3.common.logger import Figure, Logger, TensorBoardOutputFor
 from stable_baselines3.common.utils import safe_mean
 
 from sb3_pilco.pilco.data_selection import optimal_nlpd
+from sb3_pilco.pilco.diagnostics import predictive_var
+from sb3_pilco.pilco.figures import cost_figure, nlpd_figure
+from sb3_pilco.pilco.planning import cost_over_horizon
 
 if TYPE_CHECKING:
     from sb3_pilco.models.data import TransitionDataset
@@ -109,8 +112,6 @@ def record_trial(
     :param real_cost: ``(T,)`` cost of each observed state of the flight, with the cost planning predicts.
     :param nlpd: ``(T,)`` NLPD of each transition under the dynamics GP, or None.
     """
-    from sb3_pilco.pilco.planning import cost_over_horizon  # planning logs through this module
-
     logger = algo.logger
     padded = cost_over_horizon(real_cost, algo.last_horizon)
     logger.record("rollout/trials", float(algo.n_trials))
@@ -133,9 +134,6 @@ def record_trial(
 def _record_figures(
     algo: PILCO, data: TransitionDataset, real_cost: np.ndarray, nlpd: np.ndarray | None
 ) -> None:
-    from sb3_pilco.pilco.diagnostics import predictive_var
-    from sb3_pilco.pilco.figures import cost_figure, nlpd_figure
-
     if algo.last_prediction is not None:
         pred = algo.last_prediction
         fig = cost_figure(pred["cost_mean"], np.sqrt(pred["cost_var"]), real_cost)

@@ -26,8 +26,10 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pilco.common.files import atomic_save
 from sb3_pilco.common.numerics import DTYPE, learning_threads, resolve_threads
+from sb3_pilco.models import DynamicsGP, RewardModel
 from sb3_pilco.models.data import TransitionDataset
-from sb3_pilco.pilco import _loading, experience, planning
+from sb3_pilco.models.fitting import FitSettings, fit_models, restore_models
+from sb3_pilco.pilco import _loading, diagnostics, experience, planning
 from sb3_pilco.pilco import logging as pilco_logging
 from sb3_pilco.pilco._compat import resolve_gradient_checkpointing, upgrade_saved_state
 from sb3_pilco.pilco._validation import (
@@ -37,12 +39,12 @@ from sb3_pilco.pilco._validation import (
     check_settings,
     check_stall,
 )
+from sb3_pilco.pilco.diagnostics import PhaseTimes
+from sb3_pilco.pilco.optimise import OptimisationResult
 from sb3_pilco.pilco.policies import LinearPolicy, MlpPolicy, PILCOPolicy, RBFPolicy
 from sb3_pilco.pilco.start_state import StartDistribution
 
 if TYPE_CHECKING:
-    from sb3_pilco.models import DynamicsGP, RewardModel
-    from sb3_pilco.models.fitting import FitSettings
     from sb3_pilco.trajectory import Trajectory
 
 SelfPILCO = TypeVar("SelfPILCO", bound="PILCO")
@@ -239,7 +241,6 @@ class PILCO(BaseAlgorithm):
         self._fit_state: dict[str, Any] | None = None  # FitResult.state() of the last model fit
         self._policy_initialised = False
         self._start_checked = False
-        self._phase_seconds = {"model_fit_s": 0.0, "policy_opt_s": 0.0, "policy_opt_evals": 0.0}
         if _init_setup_model:
             self._setup_model()
 
@@ -263,8 +264,6 @@ class PILCO(BaseAlgorithm):
 
     def _setup_model(self) -> None:
         """Build the policy and, from the (possibly restored) data set, the GP models."""
-        from sb3_pilco.models.fitting import restore_models
-
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         policy_kwargs = dict(self.policy_kwargs)
@@ -284,8 +283,6 @@ class PILCO(BaseAlgorithm):
             self.dynamics, self.reward_model = restored
 
     def _fit_settings(self) -> FitSettings:
-        from sb3_pilco.models.fitting import FitSettings
-
         return FitSettings(
             sparse_threshold=self.resolved_sparse_threshold,
             n_inducing=self.n_inducing,
@@ -402,30 +399,100 @@ class PILCO(BaseAlgorithm):
     def _do_one_iteration(self, callback: BaseCallback) -> bool:
         """Random data if there is not enough yet; else fit, optimise and fly. Returns False to stop."""
         if self.dataset_size < self.n_initial_transitions:
-            keep_going = experience.collect_random(self, callback)
+            keep_going = self._collect_random(callback)
             pilco_logging.record_random(self.logger, self.n_trials, self.dataset_size)
             return keep_going
-        self._phase_seconds["model_fit_s"] = self._fit_models()
+        model_fit_s = self._fit_models()
         horizon = self.next_horizon
         self.n_policy_optimisations += 1
-        optimisation = planning.optimise_policy(self, horizon)
-        self._phase_seconds["policy_opt_s"] = optimisation.seconds
-        self._phase_seconds["policy_opt_evals"] = float(optimisation.evaluations)
+        optimisation = self._optimise_policy(horizon)
+        phase = PhaseTimes(model_fit_s, optimisation.seconds, float(optimisation.evaluations))
         self._n_updates += 1  # before the flight: a checkpoint at on_rollout_end has the whole iteration
-        flight, nlpd, n_flights, added = experience.run_trials(self, callback)
-        real_cost = planning.real_cost(self, flight.data) if flight.length else np.zeros(0)
-        pilco_logging.record_trial(self, flight, real_cost, nlpd, n_flights=n_flights, added=added)
-        return not flight.stopped
+        return self._run_trials(callback, phase)
+
+    def _collect_random(self, callback: BaseCallback) -> bool:
+        """One random-data phase (a rollout): store its episodes and starts. False: a callback stopped."""
+        experience.ensure_episode_start(self)
+        callback.on_rollout_start()
+        random = experience.collect_random(self, callback)
+        self.start_states = np.concatenate((self.start_states, random.starts), axis=0)
+        for episode in random.episodes:
+            self.dataset.extend_episode(episode)
+        if random.keep_going:  # SB3 skips on_rollout_end after a stop
+            callback.on_rollout_end()
+        return random.keep_going
 
     def _fit_models(self) -> float:
         """Fit the dynamics GP and, in reward-model mode, the reward GP to all data; return the seconds."""
-        from sb3_pilco.models.fitting import fit_models
-
         data = self.gp_training_data(self.dataset), self.dataset.reward_data()
         fit = fit_models(self.dynamics, self.reward_model, *data, self._fit_settings())
         self.dynamics, self.reward_model, self._fit_state = fit.dynamics, fit.reward_model, fit.state()
         pilco_logging.record_model_fit(self.logger, fit, self.dataset_size)
         return fit.seconds
+
+    def _optimise_policy(self, horizon: int) -> OptimisationResult:
+        """Optimise the policy on ``J`` over ``horizon`` steps, keep its prediction and log it.
+
+        The start distribution warns (once) about widely varying starts as soon as two were seen. Before the
+        first optimisation the RBF centres are drawn from ``N(μ0, Σ0)`` (``settings_hc.m``); the linear
+        controller keeps its ``W ~ 0.01 N(0, 1)``, ``b = 0``.
+        """
+        warn = not self._start_checked and self.start_states.shape[0] >= 2
+        start = self.start_distribution(warn=warn)
+        self._start_checked = self._start_checked or warn
+        if not self._policy_initialised:
+            if self.policy.controller_name == "rbf":
+                self.policy.reset_controller(start.mean, start.cov)
+            self._policy_initialised = True
+        optimisation = planning.optimise_policy(self, horizon, start)
+        self.last_prediction = optimisation.prediction
+        pilco_logging.record_policy_optimisation(
+            self.logger,
+            optimisation.result,
+            horizon=horizon,
+            cost_mean=optimisation.cost_mean,
+            cost_var=optimisation.cost_var,
+            lr=optimisation.lr,
+            seconds=optimisation.result.seconds,
+        )
+        return optimisation.result
+
+    def _run_trials(self, callback: BaseCallback, phase: PhaseTimes) -> bool:
+        """Fly the policy; re-fly while shorter than ``ΔN_l`` (at most ``max_reruns`` times). False: stop.
+
+        Every flight is a trial: it is counted, its start kept, its selected transitions added (a rejected
+        re-flight's only with ``keep_short_flights``) and its ``flight_log`` entry written before
+        ``on_rollout_end``, whose ``locals`` also hold ``flight``, ``accepted`` and ``n_flights``.
+        """
+        min_length = self.min_trial_length if self.min_trial_length is not None else self.last_horizon
+        n_flights = added = 0
+        while True:
+            experience.ensure_episode_start(self)
+            callback.on_rollout_start()
+            flight = experience.fly(self, callback)
+            self.n_trials += 1
+            n_flights += 1
+            self.start_states = np.concatenate((self.start_states, flight.start[None]), axis=0)
+            accepted = flight.length >= min_length or n_flights > self.max_reruns or flight.stopped
+            select = accepted or self.data_selection == "nlpd"
+            nlpd = diagnostics.flight_nlpd(self, flight.data) if select else None
+            if accepted or self.keep_short_flights:
+                kept = experience.selected_transitions(self, flight, nlpd)
+                self.dataset.extend_episode(kept)
+                added += len(kept)
+            real_cost = planning.real_cost(self, flight.data)
+            rerun = n_flights - 1
+            record = diagnostics.flight_record(
+                self, flight, nlpd=nlpd, real_cost=real_cost, accepted=accepted, rerun=rerun, phase=phase
+            )
+            self.flight_log.append(record)
+            if not flight.stopped:  # the flight's data is stored: end the rollout (SB3 skips it after a stop)
+                callback.update_locals(locals())
+                callback.on_rollout_end()
+            if accepted:
+                break
+        pilco_logging.record_trial(self, flight, real_cost, nlpd, n_flights=n_flights, added=added)
+        return not flight.stopped
 
     # SB3 hooks
     def dump_logs(self) -> None:

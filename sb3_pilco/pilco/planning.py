@@ -21,19 +21,20 @@ import torch
 
 from sb3_pilco.common.numerics import DTYPE
 from sb3_pilco.common.warnings import PILCONumericalError, PILCONumericalWarning
+from sb3_pilco.costs import SaturatingCost
 from sb3_pilco.moment_matching.types import GaussianMoments, GPPosterior
-from sb3_pilco.pilco.logging import record_policy_optimisation
 from sb3_pilco.pilco.optimise import OptimisationResult, minimise_lbfgs
 from sb3_pilco.pilco.start_state import StartDistribution, estimate_start_distribution
+from sb3_pilco.trajectory import Trajectory, rollout
 
 if TYPE_CHECKING:
     from sb3_pilco.models.data import TransitionDataset
     from sb3_pilco.pilco.pilco import PILCO
-    from sb3_pilco.trajectory import Trajectory
 
 __all__ = [
     "CostBlock",
     "PlanningProblem",
+    "PolicyOptimisation",
     "cost_block",
     "cost_over_horizon",
     "optimise_policy",
@@ -50,8 +51,6 @@ CostBlock = Callable[[torch.Tensor, torch.Tensor], GaussianMoments]
 
 def saturating_cost(dim: int, cost_kwargs: dict[str, Any]) -> CostBlock:
     """``1 − exp(−‖x − target‖²_W/(2 width²))`` (report eq. 28, ``loss/lossSat.m``) from ``cost_kwargs``."""
-    from sb3_pilco.costs import SaturatingCost
-
     target = torch.as_tensor(cost_kwargs.get("target", np.zeros(dim)), dtype=DTYPE).reshape(dim)
     weight = cost_kwargs.get("weight")
     weight = None if weight is None else torch.as_tensor(weight, dtype=DTYPE)
@@ -74,6 +73,8 @@ def cost_block(algo: PILCO) -> CostBlock:
 
 def real_cost(algo: PILCO, data: TransitionDataset) -> np.ndarray:
     """``(T,)`` cost of each observed state ``x_1..x_T`` of a flight, with the cost that planning predicts."""
+    if len(data) == 0:
+        return np.zeros(0)
     if algo.uses_reward_model:
         assert algo.reward_model is not None
         return algo.reward_model.transform(data.rewards).detach().cpu().numpy().astype(np.float64)
@@ -122,8 +123,6 @@ class PlanningProblem:
 
     def trajectory(self, policy: object, *, checkpoint: bool = False) -> Trajectory:
         """Moment-matched prediction of ``policy`` over the horizon (:func:`sb3_pilco.trajectory.rollout`)."""
-        from sb3_pilco.trajectory import rollout
-
         return rollout(
             self.mean0,
             self.cov0,
@@ -190,24 +189,36 @@ def stall_settings(algo: PILCO) -> dict[str, Any]:
     return {} if stall is None else {"stall_evals": stall[0], "stall_rtol": stall[1]}
 
 
-def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
-    """Minimise ``J(θ)`` over ``horizon`` steps with L-BFGS (strong Wolfe), warm-started; log it.
+@dataclass(frozen=True)
+class PolicyOptimisation:
+    """What one policy optimisation gives the loop: the optimiser's account and the flown policy's prediction.
 
-    The caller counts the optimisation (``n_policy_optimisations``) and chooses the horizon.
-
-    :return: what the optimiser did (J at every evaluation, the seconds it took, ...).
+    :param result: what the optimiser did (J at every evaluation, the seconds it took, ...).
+    :param cost_mean: ``(H,)`` predicted mean cost of the optimised policy at each step (NaN if unknown).
+    :param cost_var: ``(H,)`` its predicted variance.
+    :param lr: the learning rate (L-BFGS's first step scale) of this optimisation.
     """
-    # warn (once) about a widely varying start as soon as two starts have been seen
-    warn = not algo._start_checked and algo.start_states.shape[0] >= 2
-    start_dist = start_distribution(algo, warn=warn)
-    algo._start_checked = algo._start_checked or warn
-    if not algo._policy_initialised:
-        # RBF centres ~ N(μ0, Σ0), as settings_hc.m; the linear controller keeps W ~ 0.01 N(0,1), b = 0
-        if algo.policy.controller_name == "rbf":
-            algo.policy.reset_controller(start_dist.mean, start_dist.cov)
-        algo._policy_initialised = True
+
+    result: OptimisationResult
+    cost_mean: np.ndarray
+    cost_var: np.ndarray
+    lr: float
+
+    @property
+    def prediction(self) -> dict[str, np.ndarray]:
+        """``{"cost_mean": (H,), "cost_var": (H,)}``, as :attr:`PILCO.last_prediction` keeps it."""
+        return {"cost_mean": self.cost_mean, "cost_var": self.cost_var}
+
+
+def optimise_policy(algo: PILCO, horizon: int, start: StartDistribution) -> PolicyOptimisation:
+    """Minimise ``J(θ)`` over ``horizon`` steps from ``start`` with L-BFGS (strong Wolfe), warm-started.
+
+    Only ``algo.policy``'s parameters change (they end at the best ``J`` found). The caller initialises the
+    controller before the first optimisation, counts the optimisation, chooses the horizon, and keeps and
+    logs what is returned (:meth:`PILCO._optimise_policy`).
+    """
     lr = float(algo.lr_schedule(algo._current_progress_remaining))
-    problem = planning_problem(algo, horizon, start_dist)
+    problem = planning_problem(algo, horizon, start)
     scales = None
     if algo.policy_opt_precondition:
         scales = algo.policy.optimisation_scales(torch.as_tensor(algo.dataset.observations, dtype=DTYPE))
@@ -236,19 +247,9 @@ def optimise_policy(algo: PILCO, horizon: int) -> OptimisationResult:
             PILCONumericalWarning,
             stacklevel=2,
         )
-        algo.policy.reset_controller(start_dist.mean, start_dist.cov)
+        algo.policy.reset_controller(start.mean, start.cov)
         algo.policy.set_training_mode(True)
         result = minimise()
     algo.policy.set_training_mode(False)
     cost_mean, cost_var = predicted_cost(problem, algo.policy, horizon)
-    algo.last_prediction = {"cost_mean": cost_mean, "cost_var": cost_var}
-    record_policy_optimisation(
-        algo.logger,
-        result,
-        horizon=horizon,
-        cost_mean=cost_mean,
-        cost_var=cost_var,
-        lr=lr,
-        seconds=result.seconds,
-    )
-    return result
+    return PolicyOptimisation(result, cost_mean, cost_var, lr)

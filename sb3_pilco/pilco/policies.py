@@ -20,7 +20,7 @@ the units the dynamics GP is trained on. This is the alternative to ``squash_out
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any, ClassVar, cast
+from typing import Any, ClassVar, cast
 
 import numpy as np
 import torch
@@ -28,11 +28,10 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_pilco.common.numerics import DTYPE
+from sb3_pilco.controllers import LinearController, RBFController, SquashedController
+from sb3_pilco.moment_matching.trig import trig_augment, trig_moments
 from sb3_pilco.moment_matching.types import GaussianMoments
 from sb3_pilco.pilco._validation import check_observation
-
-if TYPE_CHECKING:
-    from sb3_pilco.controllers import SquashedController
 
 __all__ = ["LinearPolicy", "MlpPolicy", "PILCOPolicy", "RBFPolicy"]
 
@@ -50,8 +49,6 @@ def _trig_augment(state: torch.Tensor, angle_indices: Sequence[int]) -> torch.Te
     """
     if not angle_indices:
         return state
-    from sb3_pilco.moment_matching.trig import trig_augment
-
     return trig_augment(state, angle_indices)
 
 
@@ -104,8 +101,6 @@ class PILCOPolicy(BasePolicy):
     # construction
     def _make_controller(self, kwargs: dict[str, Any]) -> SquashedController:
         """Build ``SquashedController(base, low, high)`` from the constructor settings (float64)."""
-        from sb3_pilco.controllers import LinearController, RBFController, SquashedController
-
         kwargs = dict(kwargs)
         generator = kwargs.pop("generator", None)
         base: torch.nn.Module
@@ -141,8 +136,6 @@ class PILCOPolicy(BasePolicy):
             cov = torch.as_tensor(init_cov, dtype=DTYPE)
             if self.angle_indices:
                 # moments of the augmented input [x without angles, sin θ, cos θ] (gTrig)
-                from sb3_pilco.moment_matching.trig import trig_moments
-
                 keep = [i for i in range(self.state_dim) if i not in self.angle_indices]
                 trig = trig_moments(mean, cov, indices=list(self.angle_indices))
                 cross = cov @ trig.cross

@@ -27,7 +27,7 @@ def test_the_problem_of_trial_k_is_the_one_the_run_optimised(run):
     algo = bench.load_problem_state(folder, 2)
     flown = PILCO.load(folder / "pilco_2_trials.zip")
     horizon = int(flown.flight_log[-1]["horizon"])
-    planning.optimise_policy(algo, horizon)
+    algo._optimise_policy(horizon)
     for name, value in flown.policy.state_dict().items():
         assert algo.policy.state_dict()[name].allclose(value, rtol=1e-9, atol=1e-12), name
     j = planning.predict_trajectory(algo, horizon).total.item()

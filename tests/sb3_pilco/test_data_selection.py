@@ -67,11 +67,11 @@ def test_optimal_nlpd_is_the_mean_and_std_of_the_nlpd_of_own_samples() -> None:
     assert std[0] == pytest.approx(nlpd.std(), rel=1e-2)
 
 
-def test_pilco_adds_the_flights_highest_nlpd_transitions() -> None:
+def test_pilco_selects_the_flights_highest_nlpd_transitions() -> None:
     from sb3_pilco import PILCO
     from sb3_pilco.models.data import TransitionDataset
     from sb3_pilco.pilco.diagnostics import flight_nlpd
-    from sb3_pilco.pilco.experience import Flight, add_flight
+    from sb3_pilco.pilco.experience import Flight, selected_transitions
 
     max_new = 6
     model = PILCO(
@@ -89,9 +89,9 @@ def test_pilco_adds_the_flights_highest_nlpd_transitions() -> None:
     nlpd = flight_nlpd(model, data)
     assert nlpd is not None and nlpd.shape == (30,) and np.ptp(nlpd) > 0
 
-    before = len(model.dataset)
-    assert add_flight(model, flight, nlpd) == max_new
-    added = model.dataset.observations[before:]
+    kept = selected_transitions(model, flight, nlpd)
+    assert len(kept) == max_new
+    added = kept.observations
     expected = obs[:-1][np.sort(np.argsort(-nlpd)[:max_new])]
     np.testing.assert_array_equal(added, expected)
     assert not np.array_equal(added, obs[:max_new])  # not simply the first ones

@@ -70,7 +70,7 @@ def test_optimise_policy_lowers_j_and_reports_every_evaluation(fitted):
     try:
         perturbed(fitted, 0.5, seed=2)  # away from the optimum found in learn(): room to improve
         start_j = planning.predict_trajectory(fitted, 4).total.item()
-        result = planning.optimise_policy(fitted, 4)
+        result = fitted._optimise_policy(4)
         end_j = planning.predict_trajectory(fitted, 4).total.item()
     finally:
         fitted.policy.load_state_dict(saved)
@@ -111,7 +111,7 @@ def test_optimise_policy_is_the_plain_optimisation_of_the_rollout(fitted):
     try:
         perturbed(fitted, 0.5, seed=3)
         start = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
-        result = planning.optimise_policy(fitted, 4)
+        result = fitted._optimise_policy(4)
         fitted.policy.set_training_mode(True)
         plain = plain_minimise(fitted, start)
     finally:
@@ -132,7 +132,7 @@ def test_policy_opt_precondition_searches_in_scaled_coordinates(fitted):
         for on in (True, False):
             fitted.policy_opt_precondition = on
             fitted.policy.load_state_dict(start)
-            results[on] = planning.optimise_policy(fitted, 4)
+            results[on] = fitted._optimise_policy(4)
         fitted.policy.set_training_mode(True)
         plain = plain_minimise(fitted, start)
         scales = fitted.policy.optimisation_scales(torch.as_tensor(fitted.dataset.observations))
@@ -156,11 +156,11 @@ def test_policy_opt_stall_ends_the_optimisation_at_its_best_point(fitted):
     try:
         fitted.policy_opt_iters = 20
         perturbed(fitted, 0.5, seed=4)
-        full = planning.optimise_policy(fitted, 4)
+        full = fitted._optimise_policy(4)
         fitted.policy.load_state_dict(saved)
         perturbed(fitted, 0.5, seed=4)
         fitted.policy_opt_stall = (2, 1.0)
-        result = planning.optimise_policy(fitted, 4)
+        result = fitted._optimise_policy(4)
         end_j = planning.predict_trajectory(fitted, 4).total.item()
     finally:
         fitted.policy_opt_stall, fitted.policy_opt_iters = None, iters
@@ -195,7 +195,7 @@ def test_a_policy_without_a_finite_j_is_flown_without_a_prediction(fitted, monke
             pytest.warns(PILCONumericalWarning, match="freshly initialised controller"),
             pytest.warns(PILCONumericalWarning, match="flown without a prediction"),
         ):
-            result = planning.optimise_policy(fitted, 4)
+            result = fitted._optimise_policy(4)
         weight = fitted.policy.controller.controller.weight.detach().clone()
         bias = fitted.policy.controller.controller.bias.detach().clone()
     finally:
@@ -225,7 +225,7 @@ def test_a_policy_without_a_finite_j_is_replaced_by_a_fresh_controller(fitted, m
         with torch.no_grad():
             fitted.policy.controller.controller.weight.fill_(5.0)
         with pytest.warns(PILCONumericalWarning, match="freshly initialised controller"):
-            result = planning.optimise_policy(fitted, 4)
+            result = fitted._optimise_policy(4)
         weight = fitted.policy.controller.controller.weight.detach().clone()
     finally:
         fitted.policy.load_state_dict(saved)
