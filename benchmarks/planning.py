@@ -125,7 +125,7 @@ def profile(problem: Any, policy: Any, checkpoint: bool) -> dict[str, float]:
     timed = dataclasses.replace(problem, cost=timed_cost.moments_fn())
     policy.zero_grad()
     start = time.perf_counter()
-    total = timed.trajectory(timed_policy, checkpoint=checkpoint).total
+    total = timed.trajectory(timed_policy, gradient_checkpointing=checkpoint).total
     forward = time.perf_counter() - start
     start = time.perf_counter()
     total.backward()
@@ -179,7 +179,7 @@ def _run_case(case: dict[str, Any]) -> dict[str, Any]:
 
     def value_and_grad() -> None:
         policy.zero_grad()
-        problem.trajectory(policy, checkpoint=algo.gradient_checkpointing).total.backward()
+        problem.trajectory(policy, gradient_checkpointing=algo.gradient_checkpointing).total.backward()
 
     value()  # warm-ups, as the kernel benchmark's case has them
     value_and_grad()

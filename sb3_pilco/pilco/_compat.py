@@ -6,8 +6,8 @@
 * Zips written before ``gradient_checkpointing`` was named so hold the attribute ``checkpoint``.
 
 :func:`upgrade_saved_state` turns both into the current attributes in place, so an old model loads,
-predicts and keeps learning. :func:`resolve_gradient_checkpointing` accepts the old constructor argument
-``checkpoint=`` with a ``DeprecationWarning``.
+predicts and keeps learning. :func:`resolve_gradient_checkpointing` accepts the old argument
+``checkpoint=`` of the constructor and of :meth:`PILCO.predict_trajectory` with a ``DeprecationWarning``.
 """
 
 from __future__ import annotations
@@ -29,23 +29,26 @@ _LEGACY = ("data_obs", "data_actions", "data_next_obs", "data_rewards")
 _RENAMED = {"checkpoint": "gradient_checkpointing"}
 
 
-def resolve_gradient_checkpointing(gradient_checkpointing: bool | None, checkpoint: bool | None) -> bool:
-    """The ``gradient_checkpointing`` setting of ``PILCO(...)``, given as such or by its old name.
+def resolve_gradient_checkpointing(
+    gradient_checkpointing: bool | None, checkpoint: bool | None, *, where: str = "PILCO"
+) -> bool:
+    """A ``gradient_checkpointing`` argument, given as such or by its old name ``checkpoint``.
 
     :param gradient_checkpointing: the setting (None: not given, i.e. off).
     :param checkpoint: its deprecated name (None: not given); a ``DeprecationWarning`` when given.
+    :param where: the call that took them, for the messages (``"PILCO"``, ``"PILCO.predict_trajectory"``).
     :raises ValueError: when both are given.
     """
     if checkpoint is None:
         return bool(gradient_checkpointing)
     if gradient_checkpointing is not None:
         raise ValueError(
-            "PILCO got both gradient_checkpointing and checkpoint, the deprecated name of the same setting; "
-            "pass gradient_checkpointing only"
+            f"{where} got both gradient_checkpointing and checkpoint, the deprecated name of the same "
+            "setting; pass gradient_checkpointing only"
         )
     warnings.warn(
-        "PILCO(checkpoint=...) is deprecated: pass gradient_checkpointing=... (the same setting; saving the "
-        "model after every trial is the CheckpointEveryTrial callback)",
+        f"{where}(checkpoint=...) is deprecated: pass gradient_checkpointing=... (the same setting; saving "
+        "the model after every trial is the CheckpointEveryTrial callback)",
         DeprecationWarning,
         stacklevel=3,
     )

@@ -351,13 +351,25 @@ class PILCO(BaseAlgorithm):
         """The start distribution ``N(μ_0, Σ_0)`` estimated from the observed first observations."""
         return planning.start_distribution(self, warn=warn)
 
-    def predict_trajectory(self, horizon: int | None = None, *, checkpoint: bool = False) -> Trajectory:
+    def predict_trajectory(
+        self,
+        horizon: int | None = None,
+        *,
+        gradient_checkpointing: bool | None = None,
+        checkpoint: bool | None = None,
+    ) -> Trajectory:
         """Moment-matched prediction of the current policy from the start distribution.
 
         :param horizon: steps to predict (default: :attr:`last_horizon`).
-        :param checkpoint: gradient checkpointing per step (matters only when autograd records the rollout).
+        :param gradient_checkpointing: ``torch.utils.checkpoint`` per step (matters only when autograd
+            records the rollout); off by default.
+        :param checkpoint: deprecated name of ``gradient_checkpointing`` (a ``DeprecationWarning``).
         """
-        return planning.predict_trajectory(self, int(horizon or self.last_horizon), checkpoint=checkpoint)
+        per_step = resolve_gradient_checkpointing(
+            gradient_checkpointing, checkpoint, where="PILCO.predict_trajectory"
+        )
+        horizon = int(horizon or self.last_horizon)
+        return planning.predict_trajectory(self, horizon, gradient_checkpointing=per_step)
 
     # ------------------------------------------------------------------------------------------------
     def learn(

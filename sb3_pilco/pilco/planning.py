@@ -121,7 +121,7 @@ class PlanningProblem:
     horizon: int
     angle_indices: Sequence[int] = ()
 
-    def trajectory(self, policy: object, *, checkpoint: bool = False) -> Trajectory:
+    def trajectory(self, policy: object, *, gradient_checkpointing: bool = False) -> Trajectory:
         """Moment-matched prediction of ``policy`` over the horizon (:func:`sb3_pilco.trajectory.rollout`)."""
         return rollout(
             self.mean0,
@@ -130,7 +130,7 @@ class PlanningProblem:
             dynamics=self.dynamics,
             cost=self.cost,
             horizon=self.horizon,
-            checkpoint=checkpoint,
+            checkpoint=gradient_checkpointing,
             angle_indices=self.angle_indices,
         )
 
@@ -154,9 +154,10 @@ def planning_problem(algo: PILCO, horizon: int, start: StartDistribution | None 
     )
 
 
-def predict_trajectory(algo: PILCO, horizon: int, *, checkpoint: bool = False) -> Trajectory:
+def predict_trajectory(algo: PILCO, horizon: int, *, gradient_checkpointing: bool = False) -> Trajectory:
     """Moment-matched prediction of the policy over ``horizon`` steps from the start distribution."""
-    return planning_problem(algo, horizon).trajectory(algo.policy, checkpoint=checkpoint)
+    problem = planning_problem(algo, horizon)
+    return problem.trajectory(algo.policy, gradient_checkpointing=gradient_checkpointing)
 
 
 def predicted_cost(problem: PlanningProblem, policy: object, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -226,7 +227,7 @@ def optimise_policy(algo: PILCO, horizon: int, start: StartDistribution) -> Poli
 
     def minimise() -> OptimisationResult:
         return minimise_lbfgs(
-            lambda: problem.trajectory(algo.policy, checkpoint=algo.gradient_checkpointing).total,
+            lambda: problem.trajectory(algo.policy, gradient_checkpointing=algo.gradient_checkpointing).total,
             algo.policy,
             lr=lr,
             max_iter=algo.policy_opt_iters,

@@ -183,7 +183,7 @@ def test_a_policy_without_a_finite_j_is_flown_without_a_prediction(fitted, monke
     controller is flown, its prediction is NaN with a warning, and ``learn()`` is not ended by the error."""
     from sb3_pilco.common.warnings import PILCONumericalError, PILCONumericalWarning
 
-    def failing(self, policy, *, checkpoint=False):
+    def failing(self, policy, *, gradient_checkpointing=False):
         raise PILCONumericalError("Cholesky of B failed (injected)")
 
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
@@ -214,10 +214,10 @@ def test_a_policy_without_a_finite_j_is_replaced_by_a_fresh_controller(fitted, m
 
     real = planning.PlanningProblem.trajectory
 
-    def fails_for_large_gains(self, policy, *, checkpoint=False):
+    def fails_for_large_gains(self, policy, *, gradient_checkpointing=False):
         if max(float(p.detach().abs().max()) for p in policy.parameters()) > 2.0:
             raise PILCONumericalError("Cholesky of B failed (injected)")
-        return real(self, policy, checkpoint=checkpoint)
+        return real(self, policy, gradient_checkpointing=gradient_checkpointing)
 
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
     monkeypatch.setattr(planning.PlanningProblem, "trajectory", fails_for_large_gains)

@@ -243,10 +243,10 @@ def _checkpointing_of_the_optimisation(monkeypatch, **settings) -> tuple[PILCO, 
     seen: set[bool] = set()
     original = planning.PlanningProblem.trajectory
 
-    def trajectory(self, policy, *, checkpoint=False):
+    def trajectory(self, policy, *, gradient_checkpointing=False):
         if torch.is_grad_enabled():
-            seen.add(checkpoint)
-        return original(self, policy, checkpoint=checkpoint)
+            seen.add(gradient_checkpointing)
+        return original(self, policy, gradient_checkpointing=gradient_checkpointing)
 
     monkeypatch.setattr(planning.PlanningProblem, "trajectory", trajectory)
     model = PILCO("LinearPolicy", pendulum(), **tiny_pilco(**settings)).learn(total_timesteps=21)
@@ -269,6 +269,20 @@ def test_the_old_name_checkpoint_still_works_with_a_deprecation_warning(monkeypa
         model, seen = _checkpointing_of_the_optimisation(monkeypatch, checkpoint=True)
     assert model.gradient_checkpointing is True and seen == {True}
     assert "checkpoint" not in model.__dict__  # one attribute, under its new name
+
+
+def test_predict_trajectory_takes_gradient_checkpointing_and_its_old_name():
+    model = PILCO("LinearPolicy", pendulum(), **tiny_pilco()).learn(total_timesteps=21)
+    plain = model.predict_trajectory(3).total
+    per_step = model.predict_trajectory(3, gradient_checkpointing=True).total
+    torch.testing.assert_close(per_step, plain, rtol=1e-12, atol=0)
+    with pytest.warns(
+        DeprecationWarning, match=r"PILCO\.predict_trajectory\(checkpoint=\.\.\.\) is deprecated"
+    ):
+        old = model.predict_trajectory(3, checkpoint=True).total
+    torch.testing.assert_close(old, plain, rtol=1e-12, atol=0)
+    with pytest.raises(ValueError, match="PILCO.predict_trajectory got both"):
+        model.predict_trajectory(3, gradient_checkpointing=True, checkpoint=True)
 
 
 @pytest.mark.parametrize("new", [False, True])
