@@ -17,14 +17,13 @@ from stable_baselines3.common.utils import safe_mean
 from sb3_pilco.pilco.data_selection import optimal_nlpd
 from sb3_pilco.pilco.diagnostics import predictive_var
 from sb3_pilco.pilco.figures import cost_figure, nlpd_figure
-from sb3_pilco.pilco.planning import cost_over_horizon
+from sb3_pilco.pilco.planning import PolicyOptimisation, cost_over_horizon
 
 if TYPE_CHECKING:
     from sb3_pilco.models.data import TransitionDataset
     from sb3_pilco.models.fitting import FitResult
     from sb3_pilco.models.training import GPTrainingReport
     from sb3_pilco.pilco.experience import Flight
-    from sb3_pilco.pilco.optimise import OptimisationResult
     from sb3_pilco.pilco.pilco import PILCO
 
 __all__ = [
@@ -75,20 +74,12 @@ def record_reward_report(logger: Logger, report: GPTrainingReport) -> None:
     logger.record("train/reward_gp_noise_added", float(np.sum(report.noise_added)))
 
 
-def record_policy_optimisation(
-    logger: Logger,
-    result: OptimisationResult,
-    *,
-    horizon: int,
-    cost_mean: np.ndarray,
-    cost_var: np.ndarray,
-    lr: float,
-    seconds: float,
-) -> None:
-    """``train/policy_*`` keys of one policy optimisation; ``cost_mean``/``cost_var`` are ``(H,)``."""
+def record_policy_optimisation(logger: Logger, optimisation: PolicyOptimisation, horizon: int) -> None:
+    """``train/policy_*`` keys of one policy optimisation over ``horizon`` steps."""
+    result = optimisation.result
     logger.record("train/horizon", float(horizon))
-    logger.record("train/predicted_cost", float(cost_mean.sum()))
-    logger.record("train/predicted_cost_std", float(np.sqrt(cost_var.sum())))
+    logger.record("train/predicted_cost", float(optimisation.cost_mean.sum()))
+    logger.record("train/predicted_cost_std", float(np.sqrt(optimisation.cost_var.sum())))
     logger.record("train/policy_initial_cost", float(result.initial_value))
     logger.record("train/policy_opt_iters", float(result.iterations))
     logger.record("train/policy_opt_evals", float(result.evaluations))
@@ -96,8 +87,8 @@ def record_policy_optimisation(
     logger.record("train/policy_restarts", float(result.restarts))
     logger.record("train/policy_failed_evals", float(result.failed_evaluations))
     logger.record("train/policy_opt_stalled", float(result.stalled))
-    logger.record("train/learning_rate", lr)
-    logger.record("time/policy_opt_s", float(seconds))
+    logger.record("train/learning_rate", optimisation.lr)
+    logger.record("time/policy_opt_s", float(result.seconds))
 
 
 def _tensorboard_active(logger: Logger) -> bool:

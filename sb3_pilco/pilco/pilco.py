@@ -458,15 +458,7 @@ class PILCO(BaseAlgorithm):
             self._policy_initialised = True
         optimisation = planning.optimise_policy(self, horizon, start)
         self.last_prediction = optimisation.prediction
-        pilco_logging.record_policy_optimisation(
-            self.logger,
-            optimisation.result,
-            horizon=horizon,
-            cost_mean=optimisation.cost_mean,
-            cost_var=optimisation.cost_var,
-            lr=optimisation.lr,
-            seconds=optimisation.result.seconds,
-        )
+        pilco_logging.record_policy_optimisation(self.logger, optimisation, horizon)
         return optimisation.result
 
     def _run_trials(self, callback: BaseCallback, phase: PhaseTimes) -> bool:

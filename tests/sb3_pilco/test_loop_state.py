@@ -74,12 +74,19 @@ def fitted() -> PILCO:
     return _fitted()
 
 
-def test_a_flight_is_returned_not_stored(fitted):
+def _ready(fitted: PILCO, **changes) -> tuple[PILCO, BaseCallback, dict]:
+    """A copy of ``fitted`` (with ``changes``) at an episode start, a callback on it, and its loop state."""
     model = copy.deepcopy(fitted)
+    for name, value in changes.items():
+        setattr(model, name, value)
     callback = _NoCallback()
     callback.init_callback(model)
-    before = _loop_state(model)
     experience.ensure_episode_start(model)
+    return model, callback, _loop_state(model)
+
+
+def test_a_flight_is_returned_not_stored(fitted):
+    model, callback, before = _ready(fitted)
     flight = experience.fly(model, callback)
     _assert_same(before, _loop_state(model))
     assert flight.length >= 1
@@ -90,12 +97,7 @@ def test_a_flight_is_returned_not_stored(fitted):
 
 
 def test_random_data_is_returned_not_stored(fitted):
-    model = copy.deepcopy(fitted)
-    model.n_initial_transitions = len(model.dataset) + 20
-    callback = _NoCallback()
-    callback.init_callback(model)
-    before = _loop_state(model)
-    experience.ensure_episode_start(model)
+    model, callback, before = _ready(fitted, n_initial_transitions=len(fitted.dataset) + 20)
     random = experience.collect_random(model, callback)
     _assert_same(before, _loop_state(model))
     assert sum(len(e) for e in random.episodes) == 20 and random.keep_going
