@@ -1,26 +1,10 @@
-"""sb3_pilco: PILCO as a Stable-Baselines3 algorithm."""
+"""sb3_pilco: PILCO as a Stable-Baselines3 algorithm; the public names are those of ``sb3_pilco.pilco``."""
 
 from pathlib import Path
 
-from sb3_pilco.pilco import (
-    PILCO,
-    CheckpointEveryTrial,
-    LinearPolicy,
-    MlpPolicy,
-    PILCOPolicy,
-    RBFPolicy,
-    StopTrainingOnFlightLength,
-)
+from sb3_pilco import pilco
+from sb3_pilco.pilco import *  # noqa: F403  (the algorithm, its policies and callbacks)
 
 __version__ = (Path(__file__).parent / "version.txt").read_text().strip()
 
-__all__ = [
-    "PILCO",
-    "CheckpointEveryTrial",
-    "LinearPolicy",
-    "MlpPolicy",
-    "PILCOPolicy",
-    "RBFPolicy",
-    "StopTrainingOnFlightLength",
-    "__version__",
-]
+__all__ = [*pilco.__all__, "__version__"]

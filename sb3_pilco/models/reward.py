@@ -74,10 +74,7 @@ def optimistic_transform(r: ArrayLike, r0: float = DEFAULT_R0) -> ArrayLike:
     :param r0: positive reward scale.
     :return: costs, same shape.
     """
-    r0 = _check_r0(r0)
-    if torch.is_tensor(r):
-        return 1.0 - torch.exp(r / r0)
-    return 1.0 - np.exp(np.asarray(r, dtype=np.float64) / r0)
+    return 1.0 + pessimistic_transform(r, r0)  # 1 − exp(r/r₀), bit for bit (a − b is a + (−b) in IEEE)
 
 
 _TRANSFORMS: dict[str, Callable[[ArrayLike, float], ArrayLike]] = {
