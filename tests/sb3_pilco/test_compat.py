@@ -67,7 +67,7 @@ def test_a_zip_with_the_old_name_checkpoint_keeps_its_value(tmp_path: Path, valu
 
     model = PILCO("LinearPolicy", pendulum(), **tiny_pilco())
     del model.gradient_checkpointing  # as a zip of before the rename: the attribute was `checkpoint`
-    model.checkpoint = value
+    model.__dict__["checkpoint"] = value  # an attribute PILCO no longer declares
     model.save(tmp_path / "old.zip")
     data, _, _ = load_from_zip_file(tmp_path / "old.zip", device="cpu", print_system_info=False)
     assert data is not None and data["checkpoint"] is value and "gradient_checkpointing" not in data

@@ -18,9 +18,11 @@ def run(seed: int, policy: str = "LinearPolicy", n_threads: int | str = "auto"):
     )
     model.learn(total_timesteps=60)
     vec = model.get_env()
+    assert vec is not None
     obs = vec.reset()
     actions, rewards = [], []
     for _ in range(50):
+        assert isinstance(obs, np.ndarray)
         action, _ = model.predict(obs, deterministic=False)
         obs, reward, _, _ = vec.step(action)
         actions.append(action)

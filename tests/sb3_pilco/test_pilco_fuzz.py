@@ -18,6 +18,7 @@ import re
 import string
 import zipfile
 from pathlib import PurePosixPath
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -56,6 +57,8 @@ def saved(model, tmp_path_factory) -> bytes:
 # ---------------------------------------------------------------------------------------------- predict
 REAL_DTYPES = (np.float16, np.float32, np.float64, np.int8, np.int32, np.int64, np.uint8, np.bool_)
 FLOAT_DTYPES = (np.float16, np.float32, np.float64)
+#: the ``width`` of ``st.floats`` for a float dtype's itemsize
+FLOAT_WIDTHS: dict[int, Literal[16, 32, 64]] = {2: 16, 4: 32, 8: 64}
 obs_shapes = st.one_of(st.just((OBS_DIM,)), st.integers(1, 8).map(lambda b: (b, OBS_DIM)))
 
 
@@ -63,8 +66,10 @@ def _finite_elements(dtype: np.dtype) -> st.SearchStrategy:
     """Finite values of ``dtype``, huge ones included (float64 below 1e300, so that ``W x`` stays finite)."""
     dtype = np.dtype(dtype)
     if dtype.kind == "f":
-        bounds = {"min_value": -1e300, "max_value": 1e300} if dtype.itemsize == 8 else {}
-        return st.floats(allow_nan=False, allow_infinity=False, width=8 * dtype.itemsize, **bounds)
+        width = FLOAT_WIDTHS[dtype.itemsize]
+        if width == 64:
+            return st.floats(-1e300, 1e300, allow_nan=False, allow_infinity=False, width=width)
+        return st.floats(allow_nan=False, allow_infinity=False, width=width)
     if dtype.kind == "b":
         return st.booleans()
     info = np.iinfo(dtype)

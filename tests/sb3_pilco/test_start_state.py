@@ -16,6 +16,7 @@ import warnings
 
 import numpy as np
 import pytest
+from numpy.typing import ArrayLike
 
 from sb3_pilco.common.warnings import PILCOInputWarning
 from sb3_pilco.pilco.start_state import estimate_start_distribution
@@ -40,10 +41,10 @@ def _sample_covariance(states: np.ndarray) -> np.ndarray:
     return centred.T @ centred / (states.shape[0] - 1)
 
 
-def _pair_with_std(std: np.ndarray) -> np.ndarray:
+def _pair_with_std(std: ArrayLike) -> np.ndarray:
     """Two start states ``±std``: per entry, population std ``std`` and sample std ``√2 · std``, mean 0."""
-    std = np.asarray(std, dtype=np.float64)
-    return np.stack([-std, std])
+    entries = np.asarray(std, dtype=np.float64)
+    return np.stack([-entries, entries])
 
 
 def _estimate_without_warning(states: np.ndarray, **kwargs) -> None:
@@ -93,7 +94,7 @@ def test_one_dimensional_state() -> None:
 
 
 def test_integer_input_is_estimated_in_float64() -> None:
-    start = estimate_start_distribution([[1, 2], [3, 6]])
+    start = estimate_start_distribution(np.array([[1, 2], [3, 6]]))
     assert start.mean.dtype == np.float64 and start.cov.dtype == np.float64
     np.testing.assert_array_equal(start.mean, [2.0, 4.0])
     expected = np.array([[2.0, 4.0], [4.0, 8.0]]) + DEFAULT_FLOOR * np.eye(2)

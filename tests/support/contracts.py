@@ -10,6 +10,8 @@ and against Monte Carlo), gradcheck, bounds, save/load via ``init_kwargs``. A ch
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import pytest
 import torch
 from torch.func import functional_call
@@ -47,7 +49,7 @@ def _monte_carlo_atol(case: ControllerContract | CostContract) -> float:
 class _MomentsOf(torch.nn.Module):
     """Module wrapper so ``functional_call`` can substitute a controller's parameters in ``moments``."""
 
-    def __init__(self, inner: torch.nn.Module) -> None:
+    def __init__(self, inner: Controller) -> None:
         super().__init__()
         self.inner = inner
 
@@ -232,8 +234,16 @@ class ControllerContract:
         assert bool(((m >= low) & (m <= high)).all())
 
 
+class MomentCost(Protocol):
+    """What :class:`CostContract` tests (a cost module): a point value and a moment-matching block."""
+
+    def __call__(self, state: torch.Tensor) -> torch.Tensor: ...
+
+    def moments(self, mean: torch.Tensor, cov: torch.Tensor) -> GaussianMoments: ...
+
+
 class _CostMoments(torch.nn.Module):
-    def __init__(self, inner: torch.nn.Module) -> None:
+    def __init__(self, inner: MomentCost) -> None:
         super().__init__()
         self.inner = inner
 
@@ -252,7 +262,7 @@ class CostContract:
     #: on top of the sampling error; None skips that check (with the reason in the report)
     approx_atol: float | None = None
 
-    def make_cost(self) -> torch.nn.Module:
+    def make_cost(self) -> MomentCost:
         raise NotImplementedError
 
     def test_shapes_and_bounds(self) -> None:

@@ -8,6 +8,7 @@ e.g. a point mass.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -124,6 +125,11 @@ def random_gaussian(
     return mean, 0.5 * (cov + cov.transpose(-1, -2))
 
 
+def _prefixed(name: str) -> Callable[[str], str]:
+    """A ``torch.testing.assert_close`` message callback that puts ``name`` before the default message."""
+    return lambda message: f"{name}: {message}"
+
+
 def assert_moments_equal(
     a: GaussianMoments, b: GaussianMoments, *, rtol: float = 1e-10, atol: float = 1e-12
 ) -> None:
@@ -131,4 +137,4 @@ def assert_moments_equal(
     for name in ("mean", "cov", "cross"):
         x, y = getattr(a, name), getattr(b, name)
         assert x.shape == y.shape, f"{name}: shapes {tuple(x.shape)} vs {tuple(y.shape)}"
-        torch.testing.assert_close(x, y, rtol=rtol, atol=atol, msg=lambda m, n=name: f"{n}: {m}")
+        torch.testing.assert_close(x, y, rtol=rtol, atol=atol, msg=_prefixed(name))
