@@ -97,6 +97,7 @@ class StopAfterTrials(BaseCallback):
     def _on_step(self) -> bool:
         if self.locals.get("phase") != "trial" or not bool(self.locals["dones"][0]):
             return True
+        assert isinstance(self.model, PILCO)
         return self.model.n_trials + 1 < self.max_trials  # n_trials counts the flight once it is added
 
 
@@ -123,6 +124,13 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return parse_dataclass_args(Args, argv, description=__doc__)
 
 
+def _rgb_frame(env: gym.Env) -> np.ndarray:
+    """The frame of an env made with ``render_mode="rgb_array"``: one ``[H x W x 3]`` uint8 array."""
+    frame = env.render()
+    assert isinstance(frame, np.ndarray), f"expected an rgb_array frame, got {type(frame).__name__}"
+    return frame
+
+
 def fly_and_render(model: PILCO, args: Args, max_steps: int) -> tuple[list[np.ndarray], int, float]:
     """Fly the final policy once more in an ``rgb_array`` env and keep every ``gif_stride``-th frame.
 
@@ -135,14 +143,14 @@ def fly_and_render(model: PILCO, args: Args, max_steps: int) -> tuple[list[np.nd
         total, steps = 0.0, 0
         for step in range(max_steps):
             if step % args.gif_stride == 0:
-                frames.append(env.render())
+                frames.append(_rgb_frame(env))
             action, _ = model.predict(obs, deterministic=True)
             obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
             steps += 1
             if terminated or truncated:
                 break
-        frames.append(env.render())
+        frames.append(_rgb_frame(env))
     finally:
         env.close()
     return frames, steps, total
@@ -152,7 +160,7 @@ def write_gif(frames: list[np.ndarray], path: Path, size: int, fps: int = 10) ->
     """Write frames as an animated GIF (Pillow), resized to ``size x size``."""
     from PIL import Image
 
-    images = [Image.fromarray(frame).resize((size, size), Image.BILINEAR) for frame in frames]
+    images = [Image.fromarray(frame).resize((size, size), Image.Resampling.BILINEAR) for frame in frames]
     path.parent.mkdir(parents=True, exist_ok=True)
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
 

@@ -14,11 +14,13 @@ beyond the ``render`` extra. With the ``CI`` environment variable set, only a fe
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import ArrayLike
 
 from heli_gym import baselines  # importing heli_gym registers HeliCompetition-v0
 
@@ -58,6 +60,13 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return parse_dataclass_args(Args, argv, description=__doc__)
 
 
+def _rgb_frame(env: gym.Env) -> np.ndarray:
+    """The frame of an env made with ``render_mode="rgb_array"``: one ``[H x W x 3]`` uint8 array."""
+    frame = env.render()
+    assert isinstance(frame, np.ndarray), f"expected an rgb_array frame, got {type(frame).__name__}"
+    return frame
+
+
 def fly(args: Args) -> tuple[list[np.ndarray], float, int]:
     """Fly the weak baseline and collect one frame per step, the reset state included.
 
@@ -67,13 +76,13 @@ def fly(args: Args) -> tuple[list[np.ndarray], float, int]:
     env = gym.make("HeliCompetition-v0", mdp=args.mdp, render_mode="rgb_array")
     try:
         obs, _ = env.reset(seed=args.seed)
-        frames = [env.render()]
+        frames = [_rgb_frame(env)]
         total, steps = 0.0, 0
         for _ in range(args.n_steps):
             obs, reward, terminated, truncated, _ = env.step(baselines.weak_baseline(obs))
             total += float(reward)
             steps += 1
-            frames.append(env.render())
+            frames.append(_rgb_frame(env))
             if terminated or truncated:
                 break
     finally:
@@ -81,7 +90,7 @@ def fly(args: Args) -> tuple[list[np.ndarray], float, int]:
     return frames, total, steps
 
 
-def save_video(frames: list[np.ndarray], path: Path, fps: int) -> None:
+def save_video(frames: Sequence[np.ndarray], path: Path, fps: int) -> None:
     """Write the frames as a GIF (looping) or, for other suffixes, a video through imageio.
 
     :param frames: RGB frames ``[H x W x 3]`` uint8, all of one size.
@@ -90,11 +99,12 @@ def save_video(frames: list[np.ndarray], path: Path, fps: int) -> None:
     """
     import imageio.v2 as imageio
 
+    images: list[ArrayLike] = list(frames)  # imageio's stubs ask for a list
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".gif":
-        imageio.mimsave(path, frames, duration=1000.0 / fps, loop=0)
+        imageio.mimsave(path, images, duration=1000.0 / fps, loop=0)
     else:
-        imageio.mimsave(path, frames, fps=fps)
+        imageio.mimsave(path, images, fps=fps)
 
 
 def main(args: Args) -> float:

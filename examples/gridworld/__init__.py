@@ -18,7 +18,7 @@ from examples.gridworld.value_iteration import (
 ENV_ID = "examples/GridWorld-v0"
 
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point=GridWorldEnv)
+    gym.register(id=ENV_ID, entry_point="examples.gridworld.env:GridWorldEnv")
 
 __all__ = [
     "DEFAULT_LAYOUT",

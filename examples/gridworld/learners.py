@@ -184,7 +184,7 @@ def _generate_softmax_episodes(
     :param rng: random generator.
     :return: states, actions, rewards, each ``[R x H]``, and the ``[R x H]`` mask of the steps taken.
     """
-    n_runs = q_table.shape[0]
+    n_runs: int = q_table.shape[0]
     runs = np.arange(n_runs)
     shape = (n_runs, max_episode_steps)
     states, actions = np.zeros(shape, dtype=np.int64), np.zeros(shape, dtype=np.int64)

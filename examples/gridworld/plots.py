@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -17,8 +18,18 @@ from examples.gridworld.env import Cell, GridWorldModel
 #: Normal quantile of a two-sided 95% interval.
 Z_95 = 1.959963984540054
 
+
+class MarkerStyle(TypedDict, total=False):
+    """Keyword arguments of :meth:`matplotlib.axes.Axes.scatter` that draw one site type."""
+
+    marker: str
+    s: float
+    facecolors: str
+    linewidths: float
+
+
 #: Marker per site type, as in Figure 2: square start, star goal, circles obstructed, crosses traps.
-CELL_MARKERS: dict[Cell, dict[str, object]] = {
+CELL_MARKERS: dict[Cell, MarkerStyle] = {
     Cell.START: {"marker": "s", "s": 420, "facecolors": "none", "linewidths": 2.5},
     Cell.GOAL: {"marker": "*", "s": 420},
     Cell.OBSTRUCTED: {"marker": "o", "s": 260, "facecolors": "none", "linewidths": 2.5},

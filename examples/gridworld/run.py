@@ -19,6 +19,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -128,6 +129,22 @@ def learner_seeds(seed: int, n_learners: int) -> list[int]:
     return [int(child.generate_state(1)[0]) for child in np.random.SeedSequence(seed).spawn(n_learners)]
 
 
+class _CommonKwargs(TypedDict):
+    """The keyword arguments all three learners of :func:`run_learners` share."""
+
+    n_runs: int
+    n_episodes: int
+    afterstates: bool
+    max_episode_steps: int
+
+
+class _MonteCarloKwargs(_CommonKwargs):
+    """The keyword arguments both softmax Monte Carlo learners share."""
+
+    temperature: TemperatureSchedule
+    alpha: float
+
+
 def run_learners(args: Args, model: GridWorldModel) -> dict[str, np.ndarray]:
     """Run the three learners of Figure 3.
 
@@ -137,13 +154,13 @@ def run_learners(args: Args, model: GridWorldModel) -> dict[str, np.ndarray]:
     """
     sarsa_seed, pessimistic_seed, optimistic_seed = learner_seeds(args.seed, 3)
     schedule = TemperatureSchedule(args.initial_temperature, args.final_temperature, args.anneal_episodes)
-    common = {
+    common: _CommonKwargs = {
         "n_runs": args.n_runs,
         "n_episodes": args.n_episodes,
         "afterstates": args.afterstates,
         "max_episode_steps": args.max_episode_steps,
     }
-    mc = {"temperature": schedule, "alpha": args.mc_alpha, **common}
+    mc: _MonteCarloKwargs = {"temperature": schedule, "alpha": args.mc_alpha, **common}
     return {
         "ε-greedy SARSA": run_sarsa(
             model,

@@ -104,7 +104,7 @@ def fly_gif_flight(model: PILCO, max_steps: int) -> tuple[int, float]:
 
 def check_outputs(folder: Path, stdout: str) -> dict:
     """Check what ``fly_helicopter.main`` writes to ``folder`` (= ``<out_dir>/mdp0``) and prints."""
-    from PIL import Image  # the render extra, which writing the GIF needs
+    from PIL import GifImagePlugin, Image  # the render extra, which writing the GIF needs
 
     summary = json.loads((folder / "summary.json").read_text())
     missing = SUMMARY_KEYS - set(summary)
@@ -130,6 +130,7 @@ def check_outputs(folder: Path, stdout: str) -> dict:
     assert summary["gif_flight_steps"] == SMOKE_GIF_FLIGHT_STEPS
     assert summary["gif_flight_return"] == pytest.approx(SMOKE_GIF_FLIGHT_RETURN, rel=RETURN_RTOL)
     with Image.open(gif) as image:
+        assert isinstance(image, GifImagePlugin.GifImageFile)
         assert image.format == "GIF" and image.size == (GIF_SIZE, GIF_SIZE)
         assert image.n_frames == math.ceil(SMOKE_GIF_FLIGHT_STEPS / GIF_STRIDE) + 1
 
