@@ -38,8 +38,10 @@ def load_predict(record: dict[str, Any], out_dir: Path) -> PredictFn:
 
         return sb3_predict_fn(PILCO.load(path, device="cpu"))
     from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
-    model = {"sac": SAC, "ppo": PPO}[family].load(path, device="cpu")
+    algorithms: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "ppo": PPO}
+    model = algorithms[family].load(path, device="cpu")
     stats_file = Path(str(path)[: -len(".zip")] + "_vecnormalize.pkl")
     if not stats_file.exists():
         return sb3_predict_fn(model)
