@@ -18,6 +18,7 @@ __all__ = [
     "check_observation",
     "check_settings",
     "check_spaces",
+    "check_start_components",
 ]
 
 _POSITIVE = (
@@ -209,3 +210,15 @@ def check_delta_indices(layout: Any, state_dim: int) -> tuple[int, ...] | None:
             f"difference x' - x (its prediction adds the GP output to the whole state); use all {state_dim}"
         )
     return indices
+
+
+def check_start_components(value: Any) -> int | str:
+    """``start_components``: ``"auto"`` or an int ≥ 1 (the most start Gaussians planning may use)."""
+    if isinstance(value, str) and value == "auto":
+        return value
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value) >= 1:
+        return int(value)
+    raise ValueError(
+        'start_components must be "auto" or an int >= 1 (the most start Gaussians to plan from), '
+        f"got {value!r}"
+    )

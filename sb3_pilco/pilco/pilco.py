@@ -38,6 +38,7 @@ from sb3_pilco.pilco._validation import (
     check_env,
     check_settings,
     check_stall,
+    check_start_components,
 )
 from sb3_pilco.pilco.diagnostics import PhaseTimes
 from sb3_pilco.pilco.optimise import OptimisationResult
@@ -105,6 +106,10 @@ class PILCO(BaseAlgorithm):
         (default False: a random data subset, each output trained alone, seconds instead of minutes).
     :param snr_threshold: per-output signal-to-noise ratio above which noise is added (report §4.3.1).
     :param start_var_floor: variance added to the estimated start covariance (pmediano ``Σ0 = 1e-4·I``).
+    :param start_components: plan from one start Gaussian (1, the default: PILCO's ``mu0Sim``/``S0Sim``), from
+        a mixture of at most this many Gaussians clustered from the observed starts (``J = Σ_k w_k J_k``,
+        K rollouts batched), or ``"auto"``: 8 when the starts are wide (as for ``Pendulum-v1``), else 1
+        (:mod:`sb3_pilco.pilco.start_state`).
     :param angle_indices: observation entries that are angles (sin/cos-augmented); ``None`` reads them from
         the env's ``observation_layout`` when it has one.
     :param n_threads: threads of the fused moment-matching kernel while learning, torch itself on one
@@ -162,6 +167,7 @@ class PILCO(BaseAlgorithm):
         gp_kwargs: dict[str, Any] | None = None,
         snr_threshold: float = 500.0,
         start_var_floor: float = 1e-4,
+        start_components: int | str = 1,
         angle_indices: tuple[int, ...] | list[int] | None = None,
         n_threads: int | str | None = "auto",
         log_figures: bool = True,
@@ -218,6 +224,7 @@ class PILCO(BaseAlgorithm):
         self.gp_kwargs = {"learn_inducing": False, **(gp_kwargs or {})}
         self.snr_threshold = float(snr_threshold)
         self.start_var_floor = float(start_var_floor)
+        self.start_components = check_start_components(start_components)
         resolve_threads(n_threads)  # a bad value fails here, not at learn()
         self.n_threads = n_threads
         self.log_figures = bool(log_figures)

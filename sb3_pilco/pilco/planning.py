@@ -98,7 +98,11 @@ def start_distribution(algo: PILCO, *, warn: bool = False) -> StartDistribution:
         raise RuntimeError("no episode has started yet; call learn() first")
     ref = algo.dataset.next_observations.std(axis=0) if algo.dataset_size > 1 else None
     return estimate_start_distribution(
-        algo.start_states, var_floor=algo.start_var_floor, reference_std=ref, warn=warn
+        algo.start_states,
+        var_floor=algo.start_var_floor,
+        reference_std=ref,
+        warn=warn,
+        components=algo.start_components,
     )
 
 
@@ -106,12 +110,14 @@ def start_distribution(algo: PILCO, *, warn: bool = False) -> StartDistribution:
 class PlanningProblem:
     """What ``J(θ)`` depends on besides the policy parameters, formed once per policy optimisation.
 
-    :param mean0: ``(D,)`` start mean μ_0.
-    :param cov0: ``(D, D)`` start covariance Σ_0.
+    :param mean0: ``(D,)`` start mean μ_0, or ``(K, D)`` the means of K start components.
+    :param cov0: ``(D, D)`` start covariance Σ_0, or ``(K, D, D)`` the components' covariances.
     :param dynamics: the fitted dynamics GP's posterior (detached: planning treats the GP as fixed).
     :param cost: the cost block (the reward GP's with its posterior, the saturating cost, or the user's).
     :param horizon: H, the predicted steps.
     :param angle_indices: angle entries of the state (trig-augmented GP inputs).
+    :param weights: ``(K,)`` the components' weights (summing to 1), or None for one start Gaussian; then
+        ``J = Σ_k w_k J_k``, the K rollouts batched through the same blocks.
     """
 
     mean0: torch.Tensor
@@ -120,6 +126,24 @@ class PlanningProblem:
     cost: CostBlock
     horizon: int
     angle_indices: Sequence[int] = ()
+    weights: torch.Tensor | None = None
+
+    def objective(self, policy: object, *, gradient_checkpointing: bool = False) -> torch.Tensor:
+        """``J``, a scalar: the trajectory's total, or the weighted mean of the components' totals."""
+        total = self.trajectory(policy, gradient_checkpointing=gradient_checkpointing).total
+        return total if self.weights is None else (self.weights * total).sum()
+
+    def cost_moments(self, traj: Trajectory) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(H,)`` mean and variance of the cost at each step, over the start mixture when there is one.
+
+        Mixture moments: ``m_t = Σ_k w_k m_tk`` and ``v_t = Σ_k w_k (v_tk + m_tk²) − m_t²``.
+        """
+        mean = traj.cost_mean.reshape(self.horizon, -1)
+        var = traj.cost_var.reshape(self.horizon, -1)
+        if self.weights is None:
+            return mean[:, 0], var[:, 0]
+        mixed = mean @ self.weights
+        return mixed, (var + mean**2) @ self.weights - mixed**2
 
     def trajectory(self, policy: object, *, gradient_checkpointing: bool = False) -> Trajectory:
         """Moment-matched prediction of ``policy`` over the horizon (:func:`sb3_pilco.trajectory.rollout`)."""
@@ -144,18 +168,23 @@ def planning_problem(algo: PILCO, horizon: int, start: StartDistribution | None 
     if algo.dynamics is None:
         raise RuntimeError("the dynamics GP has not been fitted yet; call learn() first")
     start = start_distribution(algo) if start is None else start
+    mixture = start.components
     return PlanningProblem(
-        mean0=torch.as_tensor(start.mean, dtype=DTYPE),
-        cov0=torch.as_tensor(start.cov, dtype=DTYPE),
+        mean0=torch.as_tensor(start.mean if mixture is None else mixture.means, dtype=DTYPE),
+        cov0=torch.as_tensor(start.cov if mixture is None else mixture.covs, dtype=DTYPE),
         dynamics=algo.dynamics.posterior(),
         cost=cost_block(algo),
         horizon=int(horizon),
         angle_indices=tuple(algo.angle_indices),
+        weights=None if mixture is None else torch.as_tensor(mixture.weights, dtype=DTYPE),
     )
 
 
 def predict_trajectory(algo: PILCO, horizon: int, *, gradient_checkpointing: bool = False) -> Trajectory:
-    """Moment-matched prediction of the policy over ``horizon`` steps from the start distribution."""
+    """Moment-matched prediction of the policy over ``horizon`` steps from the start distribution.
+
+    With a start mixture the trajectory has the batch shape ``(K,)`` of its components.
+    """
     problem = planning_problem(algo, horizon)
     return problem.trajectory(algo.policy, gradient_checkpointing=gradient_checkpointing)
 
@@ -179,9 +208,9 @@ def predicted_cost(problem: PlanningProblem, policy: object, horizon: int) -> tu
             stacklevel=3,
         )
         return np.full(horizon, np.nan), np.full(horizon, np.nan)
-    cost_mean = traj.cost_mean.detach().cpu().numpy().astype(np.float64).reshape(horizon, -1)[:, 0]
-    cost_var = traj.cost_var.detach().cpu().numpy().astype(np.float64).reshape(horizon, -1)[:, 0]
-    return cost_mean, np.maximum(cost_var, 0)
+    mean, var = problem.cost_moments(traj)
+    cost_mean = mean.detach().cpu().numpy().astype(np.float64)
+    return cost_mean, np.maximum(var.detach().cpu().numpy().astype(np.float64), 0)
 
 
 def stall_settings(algo: PILCO) -> dict[str, Any]:
@@ -227,7 +256,7 @@ def optimise_policy(algo: PILCO, horizon: int, start: StartDistribution) -> Poli
 
     def minimise() -> OptimisationResult:
         return minimise_lbfgs(
-            lambda: problem.trajectory(algo.policy, gradient_checkpointing=algo.gradient_checkpointing).total,
+            lambda: problem.objective(algo.policy, gradient_checkpointing=algo.gradient_checkpointing),
             algo.policy,
             lr=lr,
             max_iter=algo.policy_opt_iters,
