@@ -140,15 +140,12 @@ def time_kernel(batch: int, steps: int, parallel: bool = False) -> Timing:
     """The bare kernel (single- or multi-threaded) on ``batch`` helicopters of MDP 0 with pre-drawn ε."""
     sim = HeliBatch(batch, parallel=parallel)
     kernel = step_kernel_parallel if parallel else step_kernel
-    eps = np.random.default_rng(0).standard_normal((batch, 6))
+    sim._eps[:] = np.random.default_rng(0).standard_normal((batch, 6))  # the kernel's ε, drawn once
+    fields = sim._kernel_fields
     out = np.zeros((batch, OUT_SIZE))
-    state = sim.state
 
     def call(actions: np.ndarray) -> np.ndarray:
-        kernel(
-            state.values, state.n, state.crashed, actions, eps, sim.wind_kind, sim.wind_coef,
-            sim._wind_memo.table, sim._wind_slot, sim._params_vec, sim.check_altitude, sim.clip_obs, out,
-        )  # fmt: skip
+        kernel(fields, actions, out)
         return out[:, :12]
 
     return _time_calls(batch, steps, call)

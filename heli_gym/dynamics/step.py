@@ -4,11 +4,11 @@ The physics is a function of (state, action, pre-drawn ε, wind,
 :class:`~heli_gym.dynamics.params.HeliParams`): the numpy and the Java noise sources share it (STYLE.md
 guideline 12). It does not know the task: the reward of §6 (§4.3 step 5) is computed after it, from the
 post-step state, by :func:`heli_gym.tasks.reward.write_rewards`. The entry points are the numba kernels
-:func:`step_kernel` and :func:`step_kernel_parallel`, which update the state arrays in place and write every
-per-step output of the physics into one ``(B, OUT_SIZE)`` array. The simulator
-:class:`~heli_gym.envs.simulator.HeliBatch` (behind the env, ``B = 1``, and the vector env) and the pure
-function :func:`~heli_gym.envs.simulator.control_step` call them, so every path runs the same compiled code
-and agrees bit for bit.
+:func:`step_kernel` and :func:`step_kernel_parallel`, compiled from one source (:func:`_all_rows_kernel`),
+which update the state arrays in place and write every per-step output of the physics into one
+``(B, OUT_SIZE)`` array. What they read and update besides the action and that output is one
+:class:`StepArrays`. The simulator :class:`~heli_gym.envs.simulator.HeliBatch` (behind the env, ``B = 1``,
+and the vector env) is their one caller, so every path runs the same compiled code and agrees bit for bit.
 
 Row layout of the output (columns): ``OUT_OBS`` observation (12); ``OUT_REWARD`` reward (1) and ``OUT_TERMS``
 the five reward terms of :data:`heli_gym.tasks.reward.REWARD_TERMS`, both left to the task (the kernel does
@@ -17,6 +17,9 @@ post-step state row (19, see :data:`heli_gym.dynamics.state.STATE_FIELDS`).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -38,6 +41,7 @@ __all__ = [
     "OUT_STATE",
     "OUT_TERMS",
     "OUT_WIND",
+    "StepArrays",
     "first_bad_row",
     "step_kernel",
     "step_kernel_parallel",
@@ -49,6 +53,44 @@ OUT_TERMS = 13
 OUT_WIND = 18
 OUT_STATE = 20
 OUT_SIZE = OUT_STATE + STATE_SIZE
+
+
+class StepArrays(NamedTuple):
+    """What the step kernels read and update for ``B`` helicopters, besides the action and the output rows.
+
+    A simulator (:class:`~heli_gym.envs.simulator.HeliBatch`) builds it once from its own arrays, which the
+    kernels then update in place, and builds it again when one of them is replaced (a new task's wind memo).
+    The kernels take it, or its plain tuple ``tuple(arrays)``: they name the fields again inside
+    (``StepArrays(*fields)``), and numba's dispatcher types a plain tuple about 1 µs faster than a named one,
+    a tenth of an env step, so the simulator passes the plain tuple.
+
+    :param values: ``(B, 19)`` float64 state (:class:`~heli_gym.dynamics.state.HeliState` ``.values``),
+        updated.
+    :param n: ``(B,)`` int64 steps taken, incremented.
+    :param crashed: ``(B,)`` bool sticky crash flags, updated.
+    :param eps: ``(B, 6)`` float64 standard-normal draws of this step (zeros for noise off), filled by the
+        caller before each step.
+    :param wind_kind: ``(B,)`` int64 wind kind codes (:data:`heli_gym.dynamics.wind.WIND_KINDS`).
+    :param wind_coef: ``(B, 2, 4)`` float64 wind coefficients ``(A, Ω, Φ, C)`` per axis.
+    :param wind_table: ``(T, M, 2)`` float64 memo of the sinusoidal winds
+        (:class:`~heli_gym.dynamics.wind.WindMemo`), filled in place by the serial kernel; ``T = 0`` for none.
+    :param wind_slot: ``(B,)`` int64 row of ``wind_table`` for each helicopter, −1 for none.
+    :param params: ``(P,)`` float64 packed parameters (:func:`~heli_gym.dynamics.params.params_vector`).
+    :param check_altitude: also crash on |D| > 20 (off in the competition).
+    :param clip_obs: clip the observation (on in the competition).
+    """
+
+    values: np.ndarray
+    n: np.ndarray
+    crashed: np.ndarray
+    eps: np.ndarray
+    wind_kind: np.ndarray
+    wind_coef: np.ndarray
+    wind_table: np.ndarray
+    wind_slot: np.ndarray
+    params: np.ndarray
+    check_altitude: bool
+    clip_obs: bool
 
 
 @njit(cache=True)
@@ -97,10 +139,15 @@ def _crash_test(
 
 @njit(cache=True, inline="always")
 def _update_noise(values: np.ndarray, b: int, eps: np.ndarray, p: np.ndarray) -> None:
-    """AR(1) disturbance update, once per control step (§4.3 step 2).
+    """AR(1) disturbance update of helicopter ``b``, once per control step (§4.3 step 2).
 
     ``noise_i ← 0.8·noise_i + (0.3999999999999999·ε_i)·σ_i``: Java folds (1 − 0.8)·2.0 to that double and
     multiplies in this order [SRC, JAR].
+
+    :param values: ``(B, 19)`` float64 states, row ``b`` updated.
+    :param b: the helicopter.
+    :param eps: ``(B, 6)`` float64 standard-normal draws.
+    :param p: ``(P,)`` float64 packed parameters.
     """
     memory = p[prm.PRM_NOISE_MEMORY]
     gain = p[prm.PRM_NOISE_GAIN]
@@ -111,23 +158,16 @@ def _update_noise(values: np.ndarray, b: int, eps: np.ndarray, p: np.ndarray) ->
 
 
 @njit(cache=True, inline="always")
-def _step_row(
-    values: np.ndarray,
-    n: np.ndarray,
-    crashed: np.ndarray,
-    action: np.ndarray,
-    eps: np.ndarray,
-    wind_kind: np.ndarray,
-    wind_coef: np.ndarray,
-    wind_table: np.ndarray,
-    wind_slot: np.ndarray,
-    p: np.ndarray,
-    b: int,
-    check_altitude: bool,
-    clip_obs: bool,
-    out: np.ndarray,
-) -> None:
-    """One control step of helicopter ``b`` (§4.3), in place; see :func:`step_kernel`."""
+def _step_row(arrays: StepArrays, action: np.ndarray, out: np.ndarray, b: int) -> None:
+    """One control step of helicopter ``b`` (§4.3), in place; see :func:`step_kernel`.
+
+    :param arrays: the batch's :class:`StepArrays`; row ``b`` of its state is updated.
+    :param action: ``(B, 4)`` float64 finite actions.
+    :param out: ``(B, OUT_SIZE)`` float64 output rows; row ``b`` is written.
+    :param b: the helicopter.
+    """
+    # Written arrays as locals: numba's parfors drop a store into a field of a tuple (``arrays.n[b] = ...``).
+    values, n, crashed, p = arrays.values, arrays.n, arrays.crashed, arrays.params
     dt = p[prm.PRM_DT]
     # §4.3 step 1: clamp the action to [-1, 1]^4 (nothing is rejected or rescaled).
     a0 = _clamp(action[b, 0])
@@ -135,7 +175,7 @@ def _step_row(
     a2 = _clamp(action[b, 2])
     a3 = _clamp(action[b, 3])
     # §4.3 step 2: AR(1) noise, updated once and held over the 10 sub-steps.
-    _update_noise(values, b, eps, p)
+    _update_noise(values, b, arrays.eps, p)
     n0 = values[b, S_NOISE + 0]
     n1 = values[b, S_NOISE + 1]
     n2 = values[b, S_NOISE + 2]
@@ -149,7 +189,8 @@ def _step_row(
     crash = crashed[b]
     step_index = n[b]
     # Everything the sub-steps read, as scalars: no array views inside the loop.
-    kind, slot = wind_kind[b], wind_slot[b]
+    kind, slot = arrays.wind_kind[b], arrays.wind_slot[b]
+    wind_coef, wind_table = arrays.wind_coef, arrays.wind_table
     coef = (
         wind_coef[b, 0, 0], wind_coef[b, 0, 1], wind_coef[b, 0, 2], wind_coef[b, 0, 3],
         wind_coef[b, 1, 0], wind_coef[b, 1, 1], wind_coef[b, 1, 2], wind_coef[b, 1, 3],
@@ -196,7 +237,7 @@ def _step_row(
         rq = rq + dt * dq
         rr = rr + dt * dr
         # 3.8: sticky crash test inside every sub-step; integration goes on to the end of the 10 sub-steps.
-        crash = _crash_test(vel, pos, (rp, rq, rr), quat[3], limits, check_altitude) or crash
+        crash = _crash_test(vel, pos, (rp, rq, rr), quat[3], limits, arrays.check_altitude) or crash
     # §4.3 step 4: count the step (the episode length N_MAX and the reward of step 5 are the task's).
     n[b] = step_index + 1
     crashed[b] = crash
@@ -208,7 +249,7 @@ def _step_row(
         out[b, OUT_OBS + i] = obs[i]
     for i in range(3):
         out[b, OUT_OBS + 9 + i] = quat[i]
-    if clip_obs:
+    if arrays.clip_obs:
         for i in range(12):
             bound = p[prm.PRM_MAX_VEL + i // 3] if i < 9 else p[prm.PRM_MAX_QUAT]
             out[b, OUT_OBS + i] = _clip(out[b, OUT_OBS + i], bound)
@@ -241,89 +282,68 @@ def first_bad_row(action: np.ndarray) -> int:
     return -1
 
 
-@njit(cache=True, inline="always")
-def step_kernel(
-    values: np.ndarray,
-    n: np.ndarray,
-    crashed: np.ndarray,
-    action: np.ndarray,
-    eps: np.ndarray,
-    wind_kind: np.ndarray,
-    wind_coef: np.ndarray,
-    wind_table: np.ndarray,
-    wind_slot: np.ndarray,
-    p: np.ndarray,
-    check_altitude: bool,
-    clip_obs: bool,
-    out: np.ndarray,
-) -> int:
-    """Advance ``B`` helicopters by one control step of the physics (§4.3 steps 1–4), in place.
+def _all_rows_kernel(name: str, doc: str) -> Callable[[tuple, np.ndarray, np.ndarray], int]:
+    """The step of every row, as a Python function named ``name``: the one source of both kernels.
+
+    Its rows loop is numba's ``prange``, which is ``range`` where numba compiles without ``parallel=True``.
+    Each kernel gets a function of its own name because numba's disk cache keys its entries by the function's
+    name and source, not by the compile options: one function compiled twice would load the serial and the
+    threaded machine code from the same cache entry.
+
+    :param name: the kernel's name (its ``__name__`` and ``__qualname__``).
+    :param doc: its docstring.
+    :return: the uncompiled kernel.
+    """
+
+    def kernel(fields: tuple, action: np.ndarray, out: np.ndarray) -> int:
+        arrays = StepArrays(*fields)
+        bad = first_bad_row(action)
+        if bad >= 0:
+            return bad
+        for b in prange(arrays.values.shape[0]):
+            _step_row(arrays, action, out, b)
+        return -1
+
+    kernel.__name__ = kernel.__qualname__ = name
+    kernel.__doc__ = doc
+    return kernel
+
+
+step_kernel = njit(cache=True, inline="always")(
+    _all_rows_kernel(
+        "step_kernel",
+        """Advance ``B`` helicopters by one control step of the physics (§4.3 steps 1–4), in place.
 
     The reward columns of ``out`` are not written (§4.3 step 5 is the task's:
     :func:`heli_gym.tasks.reward.write_rewards`). Nothing is changed if an action entry is NaN or infinite:
     the kernel then returns the index of the first such row (the caller raises). Otherwise every row is
-    stepped and −1 is returned.
+    stepped and −1 is returned. Inlined into the simulator's fused step
+    (:func:`heli_gym.envs.simulator.step_and_reward`).
 
-    :param values: ``(B, 19)`` float64 state (:class:`~heli_gym.dynamics.state.HeliState` ``.values``),
-        updated.
-    :param n: ``(B,)`` int64 steps taken, incremented.
-    :param crashed: ``(B,)`` bool sticky crash flags, updated.
+    :param fields: the batch's :class:`StepArrays`, or its plain tuple (faster to call from Python); its state
+        arrays are updated and its wind memo may be filled.
     :param action: ``(B, 4)`` float64 actions (aileron, elevator, rudder, collective); clamped to [−1, 1]
         internally, the array itself is not modified.
-    :param eps: ``(B, 6)`` float64 standard-normal draws of this step (zeros for noise off).
-    :param wind_kind: ``(B,)`` int64 wind kind codes (:data:`heli_gym.dynamics.wind.WIND_KINDS`).
-    :param wind_coef: ``(B, 2, 4)`` float64 wind coefficients ``(A, Ω, Φ, C)`` per axis.
-    :param wind_table: ``(T, M, 2)`` float64 memo of the sinusoidal winds
-        (:class:`~heli_gym.dynamics.wind.WindMemo`), filled in place; ``T = 0`` for none.
-    :param wind_slot: ``(B,)`` int64 row of ``wind_table`` for each helicopter, −1 for none.
-    :param p: the packed parameter vector of :func:`~heli_gym.dynamics.params.params_vector`.
-    :param check_altitude: also crash on |D| > 20 (off in the competition).
-    :param clip_obs: clip the observation (on in the competition).
     :param out: ``(B, OUT_SIZE)`` float64, written: observation, wind, state copy (the reward columns are left
         as they are).
     :return: −1, or the first row whose action is not finite.
-    """
-    bad = first_bad_row(action)
-    if bad >= 0:
-        return bad
-    for b in range(values.shape[0]):
-        _step_row(
-            values, n, crashed, action, eps, wind_kind, wind_coef, wind_table, wind_slot, p, b,
-            check_altitude, clip_obs, out,
-        )  # fmt: skip
-    return -1
+    """,
+    )
+)
 
-
-@njit(cache=True, parallel=True)
-def step_kernel_parallel(
-    values: np.ndarray,
-    n: np.ndarray,
-    crashed: np.ndarray,
-    action: np.ndarray,
-    eps: np.ndarray,
-    wind_kind: np.ndarray,
-    wind_coef: np.ndarray,
-    wind_table: np.ndarray,
-    wind_slot: np.ndarray,
-    p: np.ndarray,
-    check_altitude: bool,
-    clip_obs: bool,
-    out: np.ndarray,
-) -> int:
-    """:func:`step_kernel` with the rows spread over numba's threads (same row code, same bits).
+step_kernel_parallel = njit(cache=True, parallel=True)(
+    _all_rows_kernel(
+        "step_kernel_parallel",
+        """:func:`step_kernel` with the rows spread over numba's threads (the same source, the same bits).
 
     Rows are independent, so the result does not depend on the number of threads. The wind memo must be
     filled beforehand (:meth:`~heli_gym.dynamics.wind.WindMemo.assign` with ``fill=True``), so that the
     threads only read it. Worth it for large ``B`` only (thread start-up costs some microseconds).
 
-    The arguments and the return value are those of :func:`step_kernel`.
-    """
-    bad = first_bad_row(action)
-    if bad >= 0:
-        return bad
-    for b in prange(values.shape[0]):
-        _step_row(
-            values, n, crashed, action, eps, wind_kind, wind_coef, wind_table, wind_slot, p, b,
-            check_altitude, clip_obs, out,
-        )  # fmt: skip
-    return -1
+    :param fields: the batch's :class:`StepArrays`, or its plain tuple; its state arrays are updated.
+    :param action: ``(B, 4)`` float64 actions, clamped to [−1, 1] internally.
+    :param out: ``(B, OUT_SIZE)`` float64, written as by :func:`step_kernel`.
+    :return: −1, or the first row whose action is not finite (then nothing is changed).
+    """,
+    )
+)

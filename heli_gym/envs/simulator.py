@@ -30,6 +30,7 @@ from heli_gym.dynamics.step import (
     OUT_SIZE,
     OUT_TERMS,
     OUT_WIND,
+    StepArrays,
     first_bad_row,
     step_kernel,
     step_kernel_parallel,
@@ -58,39 +59,24 @@ RESET_OPTIONS: tuple[str, ...] = ("mdp", "wind_params")
 
 @njit(cache=True)
 def step_and_reward(
-    values: np.ndarray,
-    n: np.ndarray,
-    crashed: np.ndarray,
-    action: np.ndarray,
-    eps: np.ndarray,
-    wind_kind: np.ndarray,
-    wind_coef: np.ndarray,
-    wind_table: np.ndarray,
-    wind_slot: np.ndarray,
-    p: np.ndarray,
-    max_steps: int,
-    check_altitude: bool,
-    clip_obs: bool,
-    penalty_per_step: float,
-    out: np.ndarray,
+    fields: tuple, action: np.ndarray, max_steps: int, penalty_per_step: float, out: np.ndarray
 ) -> int:
     """One step of the simulator, in place: the physics (§4.3 steps 1–4), then the task's reward (step 5).
 
     :func:`~heli_gym.dynamics.step.step_kernel` followed by :func:`~heli_gym.tasks.reward.write_rewards`,
     compiled into one call (a call of a numba function from Python costs about 1 µs, a tenth of an env step).
-    The arguments are theirs.
+    The arguments are theirs; ``fields`` is the batch's :class:`~heli_gym.dynamics.step.StepArrays` (or its
+    plain tuple).
 
     Numba's cache of this function checks only this file: after editing ``heli_gym/dynamics`` or
     ``heli_gym/tasks/reward.py``, delete the ``*.nbi``/``*.nbc`` files (see :mod:`heli_gym.dynamics`).
 
     :return: −1, or the first row whose action is not finite (then nothing is changed).
     """
-    bad = step_kernel(
-        values, n, crashed, action, eps, wind_kind, wind_coef, wind_table, wind_slot, p, check_altitude,
-        clip_obs, out,
-    )  # fmt: skip
+    bad = step_kernel(fields, action, out)
     if bad < 0:
-        write_rewards(values, n, crashed, max_steps, penalty_per_step, out)
+        arrays = StepArrays(*fields)
+        write_rewards(arrays.values, arrays.n, arrays.crashed, max_steps, penalty_per_step, out)
     return bad
 
 
@@ -198,10 +184,32 @@ class HeliBatch:
         self.wind_coef = np.zeros((batch, 2, 4), dtype=np.float64)
         self._wind_memo = WindMemo(self.max_steps)
         self._wind_slot = np.full(batch, -1, dtype=np.int64)
-        self.set_tasks(range(batch), mdps, self._split_wind_params(wind_params))
         self._eps = np.zeros((batch, 6), dtype=np.float64)
+        self._kernel_fields: tuple = ()
+        self.set_tasks(range(batch), mdps, self._split_wind_params(wind_params))
         self.np_random = np.random.default_rng()
         self._java_states: np.ndarray | None = None
+
+    def _bind_kernel(self) -> None:
+        """Build the kernels' :class:`~heli_gym.dynamics.step.StepArrays` from the batch's arrays (only here).
+
+        Called whenever one of those arrays is replaced (a task's wind memo and slots); the kernels update the
+        others in place. The kernels get its plain tuple, which numba types faster than the named one.
+        """
+        arrays = StepArrays(
+            values=self.state.values,
+            n=self.state.n,
+            crashed=self.state.crashed,
+            eps=self._eps,
+            wind_kind=self.wind_kind,
+            wind_coef=self.wind_coef,
+            wind_table=self._wind_memo.table,
+            wind_slot=self._wind_slot,
+            params=self._params_vec,
+            check_altitude=self.check_altitude,
+            clip_obs=self.clip_obs,
+        )
+        self._kernel_fields = tuple(arrays)
 
     # ------------------------------------------------------------------ tasks (§4.4, §7)
     def _split_wind_params(self, wind_params: Any) -> list[Any]:
@@ -240,6 +248,7 @@ class HeliBatch:
             self.wind_coef[row] = model.coefficients
         # The threaded kernel needs a memo it only reads, so fill it now (a few ms per distinct wind).
         self._wind_slot = self._wind_memo.assign(self.wind_kind, self.wind_coef, fill=self.parallel)
+        self._bind_kernel()
 
     def apply_reset_options(self, rows: Sequence[int], options: Sequence[Mapping[str, Any]]) -> None:
         """Apply the ``reset`` options of some helicopters (the env's and the vector env's).
@@ -301,14 +310,13 @@ class HeliBatch:
             self._java_states = np.asarray(seeds, dtype=np.uint64)
         return self._java_states
 
-    def _draw_eps(self) -> np.ndarray:
-        """The ``(B, 6)`` ε of this step (§4.3 step 2); all zeros without noise."""
+    def _draw_eps(self) -> None:
+        """Fill the kernels' ``(B, 6)`` ε with this step's draws (§4.3 step 2); all zeros without noise."""
         if self.noise:
             if self.rng == "numpy":
                 self.np_random.standard_normal(out=self._eps)
             else:
                 java_standard_normals(self._java_state_array(), self._eps)
-        return self._eps
 
     # ------------------------------------------------------------------ stepping (§4.3, §6)
     def check_actions(self, actions: np.ndarray) -> np.ndarray:
@@ -339,22 +347,15 @@ class HeliBatch:
         :param actions: ``(B, 4)`` actions from :meth:`check_actions`, clipped to [−1, 1] by the physics.
         :return: ``(B, OUT_SIZE)`` fresh output rows (:mod:`heli_gym.dynamics.step`).
         """
-        eps = self._draw_eps()
+        self._draw_eps()
         out = np.empty((self.num_envs, OUT_SIZE), dtype=np.float64)
-        state = self.state
         if not self.parallel:
-            step_and_reward(
-                state.values, state.n, state.crashed, actions, eps, self.wind_kind, self.wind_coef,
-                self._wind_memo.table, self._wind_slot, self._params_vec, self.max_steps, self.check_altitude,
-                self.clip_obs, self._penalty_per_step, out,
-            )  # fmt: skip
+            step_and_reward(self._kernel_fields, actions, self.max_steps, self._penalty_per_step, out)
             return out
         # The threaded physics cannot be called from a cached kernel (numba then crashes on loading the
         # cache), so it is one call and the reward another (the extra call is nothing next to a large B).
-        step_kernel_parallel(
-            state.values, state.n, state.crashed, actions, eps, self.wind_kind, self.wind_coef,
-            self._wind_memo.table, self._wind_slot, self._params_vec, self.check_altitude, self.clip_obs, out,
-        )  # fmt: skip
+        step_kernel_parallel(self._kernel_fields, actions, out)
+        state = self.state
         write_rewards(state.values, state.n, state.crashed, self.max_steps, self._penalty_per_step, out)
         return out
 
@@ -400,15 +401,17 @@ class HeliBatch:
 
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict[str, Any]:
-        """Pickle everything but the wind memo, which is rebuilt empty (it is only a cache)."""
+        """Pickle everything but the wind memo (rebuilt empty: it is only a cache) and the kernel's arrays."""
         state = self.__dict__.copy()
         state["_wind_memo"] = WindMemo(self.max_steps)
+        state["_kernel_fields"] = ()
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        """Restore a pickled batch, with a fresh wind memo."""
+        """Restore a pickled batch, with a fresh wind memo, and bind the kernel's arrays to it."""
         self.__dict__.update(state)
         self._wind_slot = self._wind_memo.assign(self.wind_kind, self.wind_coef, fill=self.parallel)
+        self._bind_kernel()
 
 
 @dataclass(frozen=True)
@@ -477,11 +480,12 @@ def control_step(
     kinds = np.ascontiguousarray(wind_kind, dtype=np.int64).reshape(batch)
     coef = np.ascontiguousarray(wind_coef, dtype=np.float64).reshape(batch, 2, 4)
     out = np.empty((batch, OUT_SIZE), dtype=np.float64)
-    bad = step_and_reward(
-        new.values, new.n, new.crashed, act, noise, kinds, coef, _NO_MEMO, np.full(batch, -1, dtype=np.int64),
-        params_vector(params), int(max_steps), bool(check_altitude), bool(clip_obs),
-        params.crash_penalty_per_step, out,
+    arrays = StepArrays(
+        values=new.values, n=new.n, crashed=new.crashed, eps=noise, wind_kind=kinds, wind_coef=coef,
+        wind_table=_NO_MEMO, wind_slot=np.full(batch, -1, dtype=np.int64), params=params_vector(params),
+        check_altitude=bool(check_altitude), clip_obs=bool(clip_obs),
     )  # fmt: skip
+    bad = step_and_reward(tuple(arrays), act, int(max_steps), params.crash_penalty_per_step, out)
     if bad >= 0:
         raise ValueError(f"action row {bad} contains NaN or inf: {act[bad]}")
     return StepResult(

@@ -142,5 +142,9 @@ def test_parallel_kernel_equals_serial_bit_for_bit() -> None:
     for _ in range(35):  # past max_steps: the wind memo falls back to the direct formula
         results = [batch.step(weak_baseline(o)) for batch, o in zip(batches, obs, strict=True)]
         np.testing.assert_array_equal(results[0].raw, results[1].raw)
+        np.testing.assert_array_equal(results[0].terminated, results[1].terminated)
+        np.testing.assert_array_equal(results[0].truncated, results[1].truncated)
         obs = [r.observation for r in results]
     np.testing.assert_array_equal(batches[0].state.values, batches[1].state.values)
+    np.testing.assert_array_equal(batches[0].state.n, batches[1].state.n)
+    np.testing.assert_array_equal(batches[0].state.crashed, batches[1].state.crashed)

@@ -12,7 +12,7 @@ import pytest
 
 from heli_gym.baselines import weak_baseline
 from heli_gym.dynamics.state import S_NOISE, S_POS, S_QUAT, S_RATE, S_VEL, HeliState
-from heli_gym.dynamics.step import OUT_SIZE, step_kernel
+from heli_gym.dynamics.step import OUT_SIZE, StepArrays, step_kernel
 from heli_gym.dynamics.wind import WindMemo, WindModel
 from heli_gym.envs.heli_competition import HeliCompetitionEnv
 from heli_gym.envs.simulator import HeliBatch, step_and_reward
@@ -32,6 +32,40 @@ def test_physics_does_not_import_the_task() -> None:
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+# Run in fresh processes, so that the second run loads both kernels from numba's disk cache.
+_KERNELS_APART = """
+import numba, numpy as np
+from heli_gym.dynamics.step import OUT_SIZE, step_kernel, step_kernel_parallel
+from heli_gym.envs.simulator import HeliBatch
+
+serial, threaded = (HeliBatch(8, mdp=list(range(8)), parallel=True) for _ in range(2))
+actions = np.tile([0.02, 0.0, 0.0, 0.23], (8, 1))
+outs = np.zeros((2, 8, OUT_SIZE))
+for _ in range(3):
+    assert step_kernel(serial._kernel_fields, actions, outs[0]) == -1
+try:
+    numba.threading_layer()
+    print("the serial kernel started numba's threads")
+except ValueError:  # no threaded code has run
+    pass
+for _ in range(3):
+    assert step_kernel_parallel(threaded._kernel_fields, actions, outs[1]) == -1
+numba.threading_layer()  # raises if the threaded kernel ran serial code
+print("same bits" if np.array_equal(outs[0], outs[1]) else "different bits")
+print("same state" if np.array_equal(serial.state.n, threaded.state.n) else "different state")
+"""
+
+
+def test_serial_and_threaded_kernels_are_cached_apart() -> None:
+    """One source, two compilations: numba's disk cache gives each kernel its own machine code, same bits."""
+    for _ in range(2):  # the first run may compile and save, the second loads from the cache
+        run = subprocess.run(
+            [sys.executable, "-c", _KERNELS_APART], cwd=REPO_ROOT, capture_output=True, text=True, timeout=600
+        )
+        assert run.returncode == 0, run.stderr
+        assert run.stdout.split("\n")[:2] == ["same bits", "same state"], run.stdout
 
 
 def _random_rows(rng: np.random.Generator, batch: int) -> HeliState:
@@ -69,11 +103,15 @@ def test_fused_step_equals_physics_then_reward() -> None:
     start = _random_rows(rng, batch)
     fused, split = start.copy(), start.copy()
     out_fused, out_split = np.full((batch, OUT_SIZE), np.nan), np.full((batch, OUT_SIZE), np.nan)
-    args = (actions, eps, kinds, coefs, memo.table, slots, p)
-    flags = (False, True)  # check_altitude, clip_obs
-    fused_args = (*args, 6000, *flags, penalty, out_fused)  # + max_steps and the penalty
-    assert step_and_reward(fused.values, fused.n, fused.crashed, *fused_args) == -1
-    assert step_kernel(split.values, split.n, split.crashed, *args, *flags, out_split) == -1
+
+    def arrays(state: HeliState) -> StepArrays:
+        return StepArrays(
+            values=state.values, n=state.n, crashed=state.crashed, eps=eps, wind_kind=kinds, wind_coef=coefs,
+            wind_table=memo.table, wind_slot=slots, params=p, check_altitude=False, clip_obs=True,
+        )  # fmt: skip
+
+    assert step_and_reward(tuple(arrays(fused)), actions, 6000, penalty, out_fused) == -1
+    assert step_kernel(arrays(split), actions, out_split) == -1  # the named structure works as well
     write_rewards(split.values, split.n, split.crashed, 6000, penalty, out_split)
     np.testing.assert_array_equal(out_fused, out_split)
     np.testing.assert_array_equal(fused.values, split.values)
