@@ -4,9 +4,9 @@ Two layers:
 
 * :class:`HeliBatch` (defined in :mod:`heli_gym.envs.simulator`): ``B`` independent helicopters (each with
   its own task, step counter and disturbance) advanced together by one compiled call (the physics kernel
-  :func:`heli_gym.dynamics.step.step_kernel`, then the task's reward); no auto-reset. It is the simulator of
-  :class:`~heli_gym.envs.heli_competition.HeliCompetitionEnv` too, which runs it with ``B = 1``, so the
-  results agree bit for bit.
+  :func:`heli_gym.dynamics.step.step_kernel`, then the task's reward and episode ends); no auto-reset. It is
+  the simulator of :class:`~heli_gym.envs.heli_competition.HeliCompetitionEnv` too, whose ``step`` is
+  :meth:`HeliBatch.advance` with ``B = 1``, so the results agree bit for bit.
 * :class:`HeliVecEnv`: an SB3 :class:`~stable_baselines3.common.vec_env.VecEnv` on top of it, with SB3's
   semantics: ``reset()`` returns only the observations ``(B, 12)``; ``step`` returns
   ``(obs, rewards, dones, infos)`` with ``dones = terminated | truncated``, and a finished helicopter is reset

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from heli_gym.dynamics.params import HeliParams
 from heli_gym.dynamics.state import STATE_FIELDS, HeliState, StateLayout, observation_layout
@@ -26,8 +26,9 @@ _VEL, _POS, _RATE = _INFO_SLICES["world_vel"], _INFO_SLICES["world_pos"], _INFO_
 _QUAT, _NOISE = _INFO_SLICES["quat"], _INFO_SLICES["noise"]
 _WIND = slice(OUT_WIND, OUT_WIND + 2)
 _OBS = slice(OUT_OBS, OUT_OBS + 12)
-# The five reward terms, in the order of heli_gym.tasks.reward.REWARD_TERMS.
-_TERMS = slice(OUT_TERMS, OUT_TERMS + 5)
+# The reward and the five reward terms (adjacent columns), in the order of heli_gym.tasks.reward.REWARD_TERMS.
+assert OUT_TERMS == OUT_REWARD + 1
+_REWARD_AND_TERMS = slice(OUT_REWARD, OUT_TERMS + 5)
 
 
 def _option(name: str, doc: str) -> Any:
@@ -220,6 +221,9 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
             carry_noise=carry_noise, max_steps=max_steps, clip_obs=clip_obs, check_altitude=check_altitude,
             params=params,
         )  # fmt: skip
+        # The generator that Gymnasium's first use would make, with its seed (``np_random_seed``); it lives in
+        # the simulator (see ``_np_random``).
+        self._np_random, self._np_random_seed = seeding.np_random()
         self.observation_layout: StateLayout = self._batch.observation_layout
         self.metadata = {**type(self).metadata, "observation_layout": self.observation_layout}
         self.observation_space = spaces.Box(
@@ -246,6 +250,21 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
     def wind(self) -> WindModel:
         """The wind of the current task (§4.4)."""
         return self._batch.winds[0]
+
+    # ------------------------------------------------------------------ the generator
+    @property
+    def _np_random(self) -> np.random.Generator:
+        """Gymnasium's slot for ``self.np_random``, held by the simulator: the env's generator is the batch's.
+
+        Gymnasium sets the generator through this slot in every case (``reset(seed=...)``, the ``np_random``
+        setter, the first use, ``np_random_seed``), so the simulator draws ε (``rng="numpy"``) and the first
+        Java seed from the env's generator without being handed it at every step.
+        """
+        return self._batch.np_random
+
+    @_np_random.setter
+    def _np_random(self, value: np.random.Generator) -> None:
+        self._batch.np_random = value
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
@@ -283,7 +302,7 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Advance one control step of 0.1 s (§4.3).
+        """Advance one control step of 0.1 s (§4.3): the simulator's step of its one helicopter.
 
         :param action: ``(4,)`` aileron, elevator, rudder, collective; clipped to [−1, 1].
         :return: ``(obs (12,), reward, terminated, truncated, info)``; ``terminated`` = crashed,
@@ -291,26 +310,18 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
         :raises ValueError: for a wrong shape or a NaN/infinite action.
         :raises TypeError: for entries that are not real numbers (strings, complex numbers, None, ...).
         """
-        # HeliBatch.check_actions for the (4,) action of the env, on Python floats (faster for one row).
+        # The env's action is the one (4,) row of the simulator's (1, 4) actions, which checks the rest.
         act = as_real_array(action, (4,)).reshape(1, 4)
-        a0, a1, a2, a3 = act[0].tolist()
-        if not (math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2) and math.isfinite(a3)):
-            raise ValueError(f"action must be finite (NaN and inf are not allowed), got {act[0]}")
-        batch = self._batch
+        out, ends = self._batch.advance(act)
         if self._done:
             gym.logger.warn(
                 "step() called after the episode ended; call reset() first (the result is undefined)"
             )
-        # ε (rng="numpy") and the first Java seed come from the env's generator, as in any Gymnasium env (the
-        # property creates it on first use).
-        batch.np_random = self._np_random or self.np_random
-        row = batch.advance(act)[0]
-        n = int(batch.state.n[0])
-        crashed = bool(batch.state.crashed[0])
-        truncated = n >= batch.max_steps and not crashed
+        row = out[0]
+        (crashed,), (truncated,) = ends.tolist()  # the rows END_TERMINATED and END_TRUNCATED
+        n = self._batch.state.n.item()
         self._done = crashed or truncated
-        t0, t1, t2, t3, t4 = row[_TERMS].tolist()
-        reward = float(row[OUT_REWARD])
+        reward, t0, t1, t2, t3, t4 = row[_REWARD_AND_TERMS].tolist()
         info = {
             "world_vel": row[_VEL],
             "world_pos": row[_POS],

@@ -5,9 +5,11 @@
 :class:`~heli_gym.vector.HeliVecEnv`, so the two agree bit for bit. It holds what the physics does not: the
 options (validated here, once), the task of every helicopter (training MDP and wind, §4.4, §7), the noise
 source (numpy or ``java.util.Random``, §4.3 step 2, §9.4), and the frame drawing. One step is the physics
-kernel :func:`heli_gym.dynamics.step.step_kernel` followed by the task's reward
-:func:`heli_gym.tasks.reward.write_rewards` (§6): the physics does not know the task. :func:`control_step` is
-the same step as a pure function (explicit ε and wind, the state copied).
+kernel :func:`heli_gym.dynamics.step.step_kernel` followed by the task's part, :func:`finish_step`: the
+reward :func:`heli_gym.tasks.reward.write_rewards` (§6) and whether each episode ended (§5); the physics does
+not know the task. :meth:`HeliBatch.advance` is the one path that checks the actions, steps, computes the
+rewards and decides termination and truncation; :meth:`HeliBatch.step` and the env's ``step`` are built on it.
+:func:`control_step` is the same step as a pure function (explicit ε and wind, the state copied).
 
 Importing this module is light (no Stable-Baselines3, no pygame): the env imports it.
 """
@@ -42,6 +44,8 @@ from heli_gym.tasks.mdps import VERSIONS, mdp_wind_params, wind_model
 from heli_gym.tasks.reward import write_rewards
 
 __all__ = [
+    "END_TERMINATED",
+    "END_TRUNCATED",
     "RENDER_MODES",
     "RESET_OPTIONS",
     "RNG_CHOICES",
@@ -49,24 +53,58 @@ __all__ = [
     "HeliBatch",
     "StepResult",
     "control_step",
+    "finish_step",
     "step_and_reward",
 ]
 
 RNG_CHOICES: tuple[str, ...] = ("numpy", "java")
 RENDER_MODES: tuple[str, ...] = ("human", "rgb_array")
 RESET_OPTIONS: tuple[str, ...] = ("mdp", "wind_params")
+_FLOAT64 = np.dtype(np.float64)  # native float64: an array's dtype *is* this object (a cheap test)
+
+
+END_TERMINATED = 0
+END_TRUNCATED = 1
+"""Rows of the ``(2, B)`` episode-end flags of a step: terminated (crashed), truncated (the time limit)."""
+
+
+@njit(cache=True, inline="always")
+def finish_step(
+    fields: tuple, max_steps: int, penalty_per_step: float, out: np.ndarray, ends: np.ndarray
+) -> None:
+    """The task's part of a step, after the physics: the rewards (§6) and the episode ends (§5).
+
+    A helicopter's episode is terminated when it has crashed, and truncated when it has taken ``max_steps``
+    steps without a crash.
+
+    :param fields: the batch's :class:`~heli_gym.dynamics.step.StepArrays` (or its plain tuple), after the
+        physics step.
+    :param max_steps: episode length N_MAX.
+    :param penalty_per_step: P (:attr:`~heli_gym.dynamics.params.HeliParams.crash_penalty_per_step`).
+    :param out: ``(B, OUT_SIZE)`` float64 output rows of the physics step; the reward columns are written.
+    :param ends: ``(2, B)`` bool, written: row ``END_TERMINATED`` and row ``END_TRUNCATED``.
+    """
+    arrays = StepArrays(*fields)
+    n, crashed = arrays.n, arrays.crashed
+    write_rewards(arrays.values, n, crashed, max_steps, penalty_per_step, out)
+    for b in range(n.shape[0]):
+        ends[END_TERMINATED, b] = crashed[b]
+        ends[END_TRUNCATED, b] = n[b] >= max_steps and not crashed[b]
 
 
 @njit(cache=True)
 def step_and_reward(
-    fields: tuple, action: np.ndarray, max_steps: int, penalty_per_step: float, out: np.ndarray
+    fields: tuple,
+    action: np.ndarray,
+    max_steps: int,
+    penalty_per_step: float,
+    out: np.ndarray,
+    ends: np.ndarray,
 ) -> int:
-    """One step of the simulator, in place: the physics (§4.3 steps 1–4), then the task's reward (step 5).
+    """One step of the simulator, in place: the physics (§4.3 steps 1–4), then the task's part (step 5, §5).
 
-    :func:`~heli_gym.dynamics.step.step_kernel` followed by :func:`~heli_gym.tasks.reward.write_rewards`,
-    compiled into one call (a call of a numba function from Python costs about 1 µs, a tenth of an env step).
-    The arguments are theirs; ``fields`` is the batch's :class:`~heli_gym.dynamics.step.StepArrays` (or its
-    plain tuple).
+    :func:`~heli_gym.dynamics.step.step_kernel` followed by :func:`finish_step`, compiled into one call (a
+    call of a numba function from Python costs about 1 µs, a tenth of an env step). The arguments are theirs.
 
     Numba's cache of this function checks only this file: after editing ``heli_gym/dynamics`` or
     ``heli_gym/tasks/reward.py``, delete the ``*.nbi``/``*.nbc`` files (see :mod:`heli_gym.dynamics`).
@@ -75,8 +113,7 @@ def step_and_reward(
     """
     bad = step_kernel(fields, action, out)
     if bad < 0:
-        arrays = StepArrays(*fields)
-        write_rewards(arrays.values, arrays.n, arrays.crashed, max_steps, penalty_per_step, out)
+        finish_step(fields, max_steps, penalty_per_step, out, ends)
     return bad
 
 
@@ -84,10 +121,10 @@ def step_and_reward(
 class BatchStep:
     """Outputs of :meth:`HeliBatch.step` (fresh arrays).
 
-    :param observation: ``(B, 12)`` observations.
+    :param observation: ``(B, 12)`` float64 observations.
     :param reward: ``(B,)`` float64 rewards.
-    :param terminated: ``(B,)`` crashed.
-    :param truncated: ``(B,)`` reached ``max_steps`` without a crash.
+    :param terminated: ``(B,)`` bool crashed.
+    :param truncated: ``(B,)`` bool reached ``max_steps`` without a crash.
     :param raw: ``(B, OUT_SIZE)`` the step's output rows (reward terms, wind, state copy; see
         :mod:`heli_gym.dynamics.step`).
     """
@@ -120,7 +157,9 @@ class HeliBatch:
     """``B`` helicopters of ``HeliCompetition-v0`` advanced by one kernel call per step; no auto-reset.
 
     The options mean what they mean for :class:`~heli_gym.envs.heli_competition.HeliCompetitionEnv`; ``mdp``
-    and ``wind_params`` may also be given per helicopter.
+    and ``wind_params`` may also be given per helicopter. They are fixed at construction: the kernel's
+    :class:`~heli_gym.dynamics.step.StepArrays` is bound to them and to the batch's arrays, which every step
+    updates in place (so :attr:`state` is read-only: change its arrays' contents, not the arrays).
 
     :param num_envs: ``B`` ≥ 1.
     :param mdp: training MDP 0..9, or one per helicopter.
@@ -176,7 +215,7 @@ class HeliBatch:
         self.observation_layout: StateLayout = observation_layout(self.params, clipped=self.clip_obs)
 
         batch = self.num_envs
-        self.state = HeliState.initial(batch)
+        self._state = HeliState.initial(batch)
         self.mdp = np.zeros(batch, dtype=np.int64)
         self.winds: list[WindModel] = [WindModel.none()] * batch
         self.raw_wind_params: list[tuple[float, ...] | None] = [None] * batch
@@ -185,10 +224,18 @@ class HeliBatch:
         self._wind_memo = WindMemo(self.max_steps)
         self._wind_slot = np.full(batch, -1, dtype=np.int64)
         self._eps = np.zeros((batch, 6), dtype=np.float64)
+        self._action_shape = (batch, 4)
+        self._out_shape = (batch, OUT_SIZE)
+        self._ends = np.zeros((2, batch), dtype=bool)
         self._kernel_fields: tuple = ()
         self.set_tasks(range(batch), mdps, self._split_wind_params(wind_params))
         self.np_random = np.random.default_rng()
         self._java_states: np.ndarray | None = None
+
+    @property
+    def state(self) -> HeliState:
+        """The state of the ``B`` helicopters, updated in place by every step and reset."""
+        return self._state
 
     def _bind_kernel(self) -> None:
         """Build the kernels' :class:`~heli_gym.dynamics.step.StepArrays` from the batch's arrays (only here).
@@ -197,9 +244,9 @@ class HeliBatch:
         others in place. The kernels get its plain tuple, which numba types faster than the named one.
         """
         arrays = StepArrays(
-            values=self.state.values,
-            n=self.state.n,
-            crashed=self.state.crashed,
+            values=self._state.values,
+            n=self._state.n,
+            crashed=self._state.crashed,
             eps=self._eps,
             wind_kind=self.wind_kind,
             wind_coef=self.wind_coef,
@@ -318,9 +365,9 @@ class HeliBatch:
             else:
                 java_standard_normals(self._java_state_array(), self._eps)
 
-    # ------------------------------------------------------------------ stepping (§4.3, §6)
+    # ------------------------------------------------------------------ stepping (§4.3, §5, §6)
     def check_actions(self, actions: np.ndarray) -> np.ndarray:
-        """``actions`` as a C-contiguous float64 ``(B, 4)`` array, checked for :meth:`advance`.
+        """``actions`` as a C-contiguous float64 ``(B, 4)`` array, checked for the kernel.
 
         :param actions: ``(B, 4)`` actions.
         :return: the array (``actions`` itself if it already is one).
@@ -329,51 +376,60 @@ class HeliBatch:
         """
         if (
             type(actions) is np.ndarray
-            and actions.dtype == np.float64
-            and actions.shape == (self.num_envs, 4)
+            and actions.dtype is _FLOAT64
+            and actions.shape == self._action_shape
             and actions.flags.c_contiguous
         ):
-            act = actions  # the vector env's fast path
+            act = actions  # the fast path of the env and the vector env
         else:
             act = as_real_array(actions, (self.num_envs, 4), "actions")
         bad = first_bad_row(act)
         if bad >= 0:
-            raise ValueError(f"actions must be finite (NaN and inf are not allowed); row {bad} is {act[bad]}")
+            where = f" (row {bad})" if self.num_envs > 1 else ""
+            raise ValueError(f"action must be finite (NaN and inf are not allowed), got {act[bad]}{where}")
         return act
 
-    def advance(self, actions: np.ndarray) -> np.ndarray:
-        """Advance every helicopter by one control step (§4.3) and compute its reward (§6).
+    def advance(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance every helicopter by one control step (§4.3), with its reward (§6) and episode end (§5).
 
-        :param actions: ``(B, 4)`` actions from :meth:`check_actions`, clipped to [−1, 1] by the physics.
-        :return: ``(B, OUT_SIZE)`` fresh output rows (:mod:`heli_gym.dynamics.step`).
+        The one stepping path: :meth:`step` and the env's ``step`` call it.
+
+        :param actions: ``(B, 4)`` actions, checked by :meth:`check_actions` and clipped to [−1, 1] by the
+            physics.
+        :return: ``out``, ``(B, OUT_SIZE)`` float64 fresh output rows (:mod:`heli_gym.dynamics.step`), and
+            ``ends``, ``(2, B)`` bool episode-end flags: row ``END_TERMINATED`` crashed, row ``END_TRUNCATED``
+            reached ``max_steps`` without a crash. ``ends`` is the batch's buffer, overwritten by the next
+            step (copy it to keep it; a fresh array every step would slow the env by a few per cent).
+        :raises ValueError: for a wrong shape or a NaN/infinite action (nothing is changed then).
+        :raises TypeError: for entries that are not real numbers.
         """
+        act = self.check_actions(actions)
         self._draw_eps()
-        out = np.empty((self.num_envs, OUT_SIZE), dtype=np.float64)
+        out = np.empty(self._out_shape)
         if not self.parallel:
-            step_and_reward(self._kernel_fields, actions, self.max_steps, self._penalty_per_step, out)
-            return out
+            step_and_reward(self._kernel_fields, act, self.max_steps, self._penalty_per_step, out, self._ends)
+            return out, self._ends
         # The threaded physics cannot be called from a cached kernel (numba then crashes on loading the
-        # cache), so it is one call and the reward another (the extra call is nothing next to a large B).
-        step_kernel_parallel(self._kernel_fields, actions, out)
-        state = self.state
-        write_rewards(state.values, state.n, state.crashed, self.max_steps, self._penalty_per_step, out)
-        return out
+        # cache), so it is one call and the task's part another (the extra call is nothing next to a large B).
+        step_kernel_parallel(self._kernel_fields, act, out)
+        finish_step(self._kernel_fields, self.max_steps, self._penalty_per_step, out, self._ends)
+        return out, self._ends
 
     def step(self, actions: np.ndarray) -> BatchStep:
-        """Advance every helicopter by one control step (§4.3).
+        """Advance every helicopter by one control step (§4.3): :meth:`advance`, its outputs as fresh arrays.
 
         :param actions: ``(B, 4)`` actions, clipped to [−1, 1].
         :return: the step's outputs.
         :raises ValueError: for a wrong shape or a NaN/infinite action (nothing is changed then).
+        :raises TypeError: for entries that are not real numbers.
         """
-        out = self.advance(self.check_actions(actions))
-        terminated = self.state.crashed.copy()
-        truncated = (self.state.n >= self.max_steps) & ~terminated
+        out, ends = self.advance(actions)
+        ends = ends.copy()
         return BatchStep(
             observation=out[:, OUT_OBS : OUT_OBS + 12].copy(),
             reward=out[:, OUT_REWARD].copy(),
-            terminated=terminated,
-            truncated=truncated,
+            terminated=ends[END_TERMINATED],
+            truncated=ends[END_TRUNCATED],
             raw=out,
         )
 
@@ -485,7 +541,8 @@ def control_step(
         wind_table=_NO_MEMO, wind_slot=np.full(batch, -1, dtype=np.int64), params=params_vector(params),
         check_altitude=bool(check_altitude), clip_obs=bool(clip_obs),
     )  # fmt: skip
-    bad = step_and_reward(tuple(arrays), act, int(max_steps), params.crash_penalty_per_step, out)
+    ends = np.empty((2, batch), dtype=bool)
+    bad = step_and_reward(tuple(arrays), act, int(max_steps), params.crash_penalty_per_step, out, ends)
     if bad >= 0:
         raise ValueError(f"action row {bad} contains NaN or inf: {act[bad]}")
     return StepResult(

@@ -9,7 +9,7 @@
 
 The reward is the task's, not the physics': :func:`write_rewards` computes it after the physics step
 (:func:`heli_gym.dynamics.step.step_kernel`), from the post-step state, into the reward columns of the step
-output rows; :class:`~heli_gym.envs.simulator.HeliBatch` runs one after the other.
+output rows; the simulator's :func:`~heli_gym.envs.simulator.finish_step` runs it after the physics.
 
 The reward splits into named terms (reported in ``info`` like Gymnasium's MuJoCo v5 envs):
 :data:`REWARD_TERMS`. On a non-terminal step the four quadratic terms sum to the reward (up to the rounding of

@@ -15,7 +15,7 @@ from heli_gym.dynamics.state import S_NOISE, S_POS, S_QUAT, S_RATE, S_VEL, HeliS
 from heli_gym.dynamics.step import OUT_SIZE, StepArrays, step_kernel
 from heli_gym.dynamics.wind import WindMemo, WindModel
 from heli_gym.envs.heli_competition import HeliCompetitionEnv
-from heli_gym.envs.simulator import HeliBatch, step_and_reward
+from heli_gym.envs.simulator import END_TERMINATED, END_TRUNCATED, HeliBatch, step_and_reward
 from heli_gym.tasks.mdps import MDPS_2009
 from heli_gym.tasks.reward import write_rewards
 
@@ -84,7 +84,7 @@ def _random_rows(rng: np.random.Generator, batch: int) -> HeliState:
 
 
 def test_fused_step_equals_physics_then_reward() -> None:
-    """``step_and_reward`` is the step kernel and then the reward, bit for bit.
+    """``step_and_reward`` is the step kernel, then the reward and the episode ends, bit for bit.
 
     It inlines both, and numba's cache of it checks only its own file: a failure here after an edit of
     ``heli_gym/dynamics`` or the reward means a stale cache (delete the ``*.nbi``/``*.nbc`` files).
@@ -103,6 +103,7 @@ def test_fused_step_equals_physics_then_reward() -> None:
     start = _random_rows(rng, batch)
     fused, split = start.copy(), start.copy()
     out_fused, out_split = np.full((batch, OUT_SIZE), np.nan), np.full((batch, OUT_SIZE), np.nan)
+    ends = np.zeros((2, batch), dtype=bool)
 
     def arrays(state: HeliState) -> StepArrays:
         return StepArrays(
@@ -110,11 +111,14 @@ def test_fused_step_equals_physics_then_reward() -> None:
             wind_table=memo.table, wind_slot=slots, params=p, check_altitude=False, clip_obs=True,
         )  # fmt: skip
 
-    assert step_and_reward(tuple(arrays(fused)), actions, 6000, penalty, out_fused) == -1
+    assert step_and_reward(tuple(arrays(fused)), actions, 6000, penalty, out_fused, ends) == -1
     assert step_kernel(arrays(split), actions, out_split) == -1  # the named structure works as well
     write_rewards(split.values, split.n, split.crashed, 6000, penalty, out_split)
     np.testing.assert_array_equal(out_fused, out_split)
     np.testing.assert_array_equal(fused.values, split.values)
+    np.testing.assert_array_equal(ends[END_TERMINATED], split.crashed)
+    np.testing.assert_array_equal(ends[END_TRUNCATED], (split.n >= 6000) & ~split.crashed)
+    assert ends[END_TRUNCATED].any() and ends[END_TERMINATED].any()
     assert not np.isnan(out_fused).any()
 
 
