@@ -12,8 +12,8 @@ numba compilation, no pygame). Two ways to make the env::
 
 Public API: :class:`~heli_gym.envs.heli_competition.HeliCompetitionEnv`,
 :func:`~heli_gym.baselines.weak_baseline`, :class:`~heli_gym.vector.HeliVecEnv` (an SB3 ``VecEnv`` running
-``B`` helicopters on the batched core), the pure core :func:`~heli_gym.envs.simulator.control_step`, and the
-tasks of :mod:`heli_gym.tasks`. They are loaded lazily on first attribute access.
+``B`` helicopters on the batched simulator :class:`~heli_gym.envs.simulator.HeliBatch`, which the env runs
+with ``B = 1``), and the tasks of :mod:`heli_gym.tasks`. They are loaded lazily on first attribute access.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ __all__ = [
     "HeliState",
     "HeliVecEnv",
     "StateLayout",
-    "control_step",
     "weak_baseline",
 ]
 
@@ -47,7 +46,6 @@ _LAZY = {
     "HeliCompetitionEnv": "heli_gym.envs.heli_competition",
     "weak_baseline": "heli_gym.baselines",
     "HeliVecEnv": "heli_gym.vector",
-    "control_step": "heli_gym.envs.simulator",
     "HeliParams": "heli_gym.dynamics.params",
     "HeliState": "heli_gym.dynamics.state",
     "StateLayout": "heli_gym.dynamics.state",

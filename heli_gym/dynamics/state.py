@@ -45,8 +45,8 @@ STATE_FIELDS: dict[str, slice] = {
 class HeliState:
     """State of ``B`` helicopters (§2.1).
 
-    The arrays are mutable; the step kernel updates them in place, and
-    :func:`heli_gym.envs.simulator.control_step` works on a copy.
+    The arrays are mutable; the step kernel updates them in place (a simulator binds them to its kernel:
+    change their contents, not the arrays).
 
     :param values: ``(B, 19)`` float64: world velocity, world position, body rates, quaternion (x, y, z, w),
         disturbance; see :data:`STATE_FIELDS`.

@@ -9,7 +9,6 @@ kernel :func:`heli_gym.dynamics.step.step_kernel` followed by the task's part, :
 reward :func:`heli_gym.tasks.reward.write_rewards` (§6) and whether each episode ended (§5); the physics does
 not know the task. :meth:`HeliBatch.advance` is the one path that checks the actions, steps, computes the
 rewards and decides termination and truncation; :meth:`HeliBatch.step` and the env's ``step`` are built on it.
-:func:`control_step` is the same step as a pure function (explicit ε and wind, the state copied).
 
 Importing this module is light (no Stable-Baselines3, no pygame): the env imports it.
 """
@@ -30,8 +29,6 @@ from heli_gym.dynamics.step import (
     OUT_OBS,
     OUT_REWARD,
     OUT_SIZE,
-    OUT_TERMS,
-    OUT_WIND,
     StepArrays,
     first_bad_row,
     step_kernel,
@@ -51,8 +48,6 @@ __all__ = [
     "RNG_CHOICES",
     "BatchStep",
     "HeliBatch",
-    "StepResult",
-    "control_step",
     "finish_step",
     "step_and_reward",
 ]
@@ -468,89 +463,3 @@ class HeliBatch:
         self.__dict__.update(state)
         self._wind_slot = self._wind_memo.assign(self.wind_kind, self.wind_coef, fill=self.parallel)
         self._bind_kernel()
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """Outputs of :func:`control_step` for ``B`` helicopters.
-
-    :param state: the post-step state (a new object).
-    :param observation: ``(B, 12)`` observations (§2.2).
-    :param reward: ``(B,)`` rewards (§6).
-    :param terminated: ``(B,)`` crashed (sticky within the episode).
-    :param truncated: ``(B,)`` reached ``max_steps`` without a crash.
-    :param reward_terms: ``(B, 5)`` terms named by :data:`heli_gym.tasks.reward.REWARD_TERMS`.
-    :param wind: ``(B, 2)`` wind (north, east) at the last sub-step [m/s].
-    """
-
-    state: HeliState
-    observation: np.ndarray
-    reward: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    reward_terms: np.ndarray
-    wind: np.ndarray
-
-
-_NO_MEMO = np.full((0, 1, 2), np.nan)
-
-
-def _as_batch(array: np.ndarray, width: int, batch: int, name: str) -> np.ndarray:
-    """``array`` as a C-contiguous float64 ``(batch, width)`` array, or a ValueError."""
-    out = np.ascontiguousarray(array, dtype=np.float64)
-    if out.shape != (batch, width):
-        raise ValueError(f"{name} must have shape ({batch}, {width}), got {out.shape}")
-    return out
-
-
-def control_step(
-    state: HeliState,
-    action: np.ndarray,
-    eps: np.ndarray,
-    wind_kind: np.ndarray,
-    wind_coef: np.ndarray,
-    params: HeliParams = DEFAULT_PARAMS,
-    *,
-    max_steps: int = 6000,
-    check_altitude: bool = False,
-    clip_obs: bool = True,
-) -> StepResult:
-    """The pure batched control step of §4.3 with the reward of §6: the input state is not modified.
-
-    :param state: ``B`` helicopters.
-    :param action: ``(B, 4)`` actions, clamped to [−1, 1] internally.
-    :param eps: ``(B, 6)`` standard-normal draws (zeros for noise off).
-    :param wind_kind: ``(B,)`` wind kind codes.
-    :param wind_coef: ``(B, 2, 4)`` wind coefficients (:attr:`heli_gym.dynamics.wind.WindModel.coefficients`).
-    :param params: model constants.
-    :param max_steps: episode length N_MAX.
-    :param check_altitude: also crash on |D| > max_pos.
-    :param clip_obs: clip the observation.
-    :return: the new state and the step's outputs.
-    :raises ValueError: for wrong shapes or a non-finite action.
-    """
-    batch = state.batch_size
-    new = state.copy()
-    act = _as_batch(action, 4, batch, "action")
-    noise = _as_batch(eps, 6, batch, "eps")
-    kinds = np.ascontiguousarray(wind_kind, dtype=np.int64).reshape(batch)
-    coef = np.ascontiguousarray(wind_coef, dtype=np.float64).reshape(batch, 2, 4)
-    out = np.empty((batch, OUT_SIZE), dtype=np.float64)
-    arrays = StepArrays(
-        values=new.values, n=new.n, crashed=new.crashed, eps=noise, wind_kind=kinds, wind_coef=coef,
-        wind_table=_NO_MEMO, wind_slot=np.full(batch, -1, dtype=np.int64), params=params_vector(params),
-        check_altitude=bool(check_altitude), clip_obs=bool(clip_obs),
-    )  # fmt: skip
-    ends = np.empty((2, batch), dtype=bool)
-    bad = step_and_reward(tuple(arrays), act, int(max_steps), params.crash_penalty_per_step, out, ends)
-    if bad >= 0:
-        raise ValueError(f"action row {bad} contains NaN or inf: {act[bad]}")
-    return StepResult(
-        state=new,
-        observation=out[:, OUT_OBS : OUT_OBS + 12].copy(),
-        reward=out[:, OUT_REWARD].copy(),
-        terminated=new.crashed.copy(),
-        truncated=(new.n >= max_steps) & ~new.crashed,
-        reward_terms=out[:, OUT_TERMS : OUT_TERMS + 5].copy(),
-        wind=out[:, OUT_WIND : OUT_WIND + 2].copy(),
-    )

@@ -1,4 +1,4 @@
-"""The batched control step of spec §4.3 against an independent plain-Python transcription."""
+"""The batched control step of spec §4.3, through the simulator, against a plain-Python transcription."""
 
 from __future__ import annotations
 
@@ -9,10 +9,9 @@ import pytest
 
 from heli_gym.dynamics.params import DEFAULT_PARAMS as P
 from heli_gym.dynamics.state import S_NOISE, S_POS, S_QUAT, S_RATE, S_VEL, HeliState
-from heli_gym.dynamics.step import OUT_SIZE
+from heli_gym.dynamics.step import OUT_SIZE, OUT_TERMS, OUT_WIND
 from heli_gym.dynamics.wind import WindModel, wind_time
-from heli_gym.envs.simulator import control_step
-from heli_gym.tasks.mdps import MDPS_2009
+from heli_gym.envs.simulator import BatchStep, HeliBatch
 from heli_gym.tasks.reward import REWARD_TERMS
 
 
@@ -105,96 +104,115 @@ def _random_batch(rng: np.random.Generator, batch: int) -> HeliState:
     return state
 
 
+def _step_from(
+    batch: HeliBatch, start: HeliState, actions: np.ndarray, seed: int
+) -> tuple[BatchStep, np.ndarray]:
+    """One step of ``batch`` from the state ``start`` (copied in); also the ε it drew.
+
+    With ``rng="numpy"`` a step draws its ``(B, 6)`` ε from ``np_random`` in one call, so a generator with
+    the same seed gives them.
+    """
+    batch.state.values[:] = start.values
+    batch.state.n[:] = start.n
+    batch.state.crashed[:] = start.crashed
+    batch.np_random = np.random.default_rng(seed)
+    eps = np.random.default_rng(seed).standard_normal((batch.num_envs, 6))
+    return batch.step(actions), eps
+
+
+# Batches covering every wind kind: the ten sinusoidal winds of 2009, a static 2008 wind, no wind.
+WIND_BATCHES = (
+    {"version": "2009", "mdp": [i % 10 for i in range(62)]},
+    {"version": "2008", "wind_params": (0.3, -0.7), "num_envs": 1},
+    {"version": "none", "num_envs": 1},
+)
+
+
 @pytest.mark.parametrize("check_altitude", [False, True])
 def test_batched_core_matches_reference_transcription(check_altitude: bool) -> None:
     rng = np.random.default_rng(3)
-    batch = 64
-    state = _random_batch(rng, batch)
-    models = [WindModel.from_2009(MDPS_2009[i % 10]) for i in range(batch - 2)]
-    models += [WindModel.from_2008(0.3, -0.7), WindModel.none()]
-    kinds = np.array([m.kind_code for m in models])
-    coefs = np.stack([m.coefficients for m in models])
-    actions = rng.uniform(-1.5, 1.5, (batch, 4))
-    eps = rng.normal(size=(batch, 6))
-    result = control_step(state, actions, eps, kinds, coefs, check_altitude=check_altitude)
-    for b in range(batch):
-        row, n, crashed, reward, obs = reference_step(
-            state.values[b],
-            int(state.n[b]),
-            bool(state.crashed[b]),
-            actions[b],
-            eps[b],
-            models[b],
-            check_altitude,
-        )
-        np.testing.assert_array_equal(result.state.values[b], row)
-        assert (result.state.n[b], result.state.crashed[b]) == (n, crashed)
-        assert result.reward[b] == reward
-        np.testing.assert_array_equal(result.observation[b], obs)
-    assert result.terminated.any() and (~result.terminated).any()
-    assert result.truncated.tolist() == ((result.state.n >= 6000) & ~result.state.crashed).tolist()
-    np.testing.assert_allclose(result.reward_terms.sum(axis=1), result.reward, rtol=1e-13, atol=0)
-    assert result.wind.shape == (batch, 2)
-    assert result.wind[-2].tolist() == [1.5, -3.5] and result.wind[-1].tolist() == [0.0, 0.0]
-
-
-def test_control_step_is_pure() -> None:
-    rng = np.random.default_rng(4)
-    state = _random_batch(rng, 8)
-    before = state.copy()
-    wind = WindModel.from_2009(MDPS_2009[0])
-    args = (
-        rng.uniform(-1, 1, (8, 4)),
-        rng.normal(size=(8, 6)),
-        np.full(8, wind.kind_code),
-        np.stack([wind.coefficients] * 8),
-    )
-    first = control_step(state, *args)
-    np.testing.assert_array_equal(state.values, before.values)
-    np.testing.assert_array_equal(state.n, before.n)
-    second = control_step(state, *args)
-    np.testing.assert_array_equal(first.state.values, second.state.values)
-    assert first.state is not state
+    terminated = []
+    for seed, options in enumerate(WIND_BATCHES):
+        kwargs = dict(options)
+        num_envs = int(kwargs.pop("num_envs", len(kwargs.get("mdp", []))))
+        batch = HeliBatch(num_envs, check_altitude=check_altitude, **kwargs)
+        state = _random_batch(rng, num_envs)
+        actions = rng.uniform(-1.5, 1.5, (num_envs, 4))
+        result, eps = _step_from(batch, state, actions, seed)
+        after = batch.state
+        for b in range(num_envs):
+            row, n, crashed, reward, obs = reference_step(
+                state.values[b],
+                int(state.n[b]),
+                bool(state.crashed[b]),
+                actions[b],
+                eps[b],
+                batch.winds[b],
+                check_altitude,
+            )
+            np.testing.assert_array_equal(after.values[b], row)
+            assert (after.n[b], after.crashed[b]) == (n, crashed)
+            assert result.reward[b] == reward
+            np.testing.assert_array_equal(result.observation[b], obs)
+        np.testing.assert_array_equal(result.terminated, after.crashed)
+        assert result.truncated.tolist() == ((after.n >= 6000) & ~after.crashed).tolist()
+        terms = result.raw[:, OUT_TERMS : OUT_TERMS + len(REWARD_TERMS)]
+        np.testing.assert_allclose(terms.sum(axis=1), result.reward, rtol=1e-13, atol=0)
+        terminated.append(result.terminated)
+        wind = result.raw[:, OUT_WIND : OUT_WIND + 2]
+        if options["version"] == "2008":
+            assert wind.tolist() == [[1.5, -3.5]]
+        if options["version"] == "none":
+            assert wind.tolist() == [[0.0, 0.0]]
+    every = np.concatenate(terminated)
+    assert every.any() and (~every).any()
 
 
 def test_rows_are_independent() -> None:
-    """A row's result does not depend on the batch it is in (B = 1 vs B = 16)."""
+    """A row's step does not depend on the batch it is in (B = 1 vs B = 16), nor does its Java stream."""
     rng = np.random.default_rng(5)
-    state = _random_batch(rng, 16)
-    wind = WindModel.from_2009(MDPS_2009[6])
-    actions, eps = rng.uniform(-1, 1, (16, 4)), rng.normal(size=(16, 6))
-    kinds, coefs = np.full(16, wind.kind_code), np.stack([wind.coefficients] * 16)
-    full = control_step(state, actions, eps, kinds, coefs)
+    start = _random_batch(rng, 16)
+    actions = rng.uniform(-1, 1, (16, 4))
+    seeds = list(range(100, 116))
+
+    def stepped(rows: slice) -> HeliBatch:
+        batch = HeliBatch(rows.stop - rows.start, mdp=6, rng="java")
+        batch.reset(seeds=seeds[rows])
+        batch.state.values[:] = start.values[rows]
+        batch.state.n[:] = start.n[rows]
+        batch.state.crashed[:] = start.crashed[rows]
+        batch.step(actions[rows])
+        return batch
+
+    full = stepped(slice(0, 16))
     for b in (0, 7, 15):
-        single = HeliState(
-            state.values[b : b + 1].copy(), state.n[b : b + 1].copy(), state.crashed[b : b + 1].copy()
-        )
-        one = control_step(single, actions[b : b + 1], eps[b : b + 1], kinds[b : b + 1], coefs[b : b + 1])
+        one = stepped(slice(b, b + 1))
         np.testing.assert_array_equal(one.state.values[0], full.state.values[b])
-        np.testing.assert_array_equal(one.observation[0], full.observation[b])
+        assert (one.state.n[0], one.state.crashed[0]) == (full.state.n[b], full.state.crashed[b])
 
 
 def test_sticky_crash_and_east_tested_twice_never_down() -> None:
-    state = HeliState.initial(3)
-    state.values[0, S_POS + 0] = 20.5  # north beyond the limit: crash
-    state.values[1, S_POS + 1] = -20.5  # east beyond the limit: crash
-    state.values[2, S_POS + 2] = 30.0  # down (altitude) beyond the limit: no crash (§4.3 step 3.8)
+    batch = HeliBatch(3, version="none", noise=False)
+    batch.state.values[0, S_POS + 0] = 20.5  # north beyond the limit: crash
+    batch.state.values[1, S_POS + 1] = -20.5  # east beyond the limit: crash
+    batch.state.values[2, S_POS + 2] = 30.0  # down (altitude) beyond the limit: no crash (§4.3 step 3.8)
     hover = np.tile([0.02, 0.0, 0.0, 0.23], (3, 1))
-    result = control_step(state, hover, np.zeros((3, 6)), np.zeros(3), np.zeros((3, 2, 4)))
-    assert result.terminated.tolist() == [True, True, False]
-    state.values[0, S_POS] = 0.0
-    again = control_step(result.state, hover, np.zeros((3, 6)), np.zeros(3), np.zeros((3, 2, 4)))
-    assert again.terminated[0]  # sticky
+    assert batch.step(hover).terminated.tolist() == [True, True, False]
+    batch.state.values[0, S_POS] = 0.0
+    assert batch.step(hover).terminated[0]  # sticky
 
 
 def test_non_finite_action_rejected_without_change() -> None:
-    state = HeliState.initial(2)
+    batch = HeliBatch(2)
+    batch.reset(seeds=[0, None])
+    generator = batch.np_random.bit_generator.state
     actions = np.array([[0.0, 0.0, 0.0, 0.2], [0.0, np.inf, 0.0, 0.2]])
     with pytest.raises(ValueError, match="row 1"):
-        control_step(state, actions, np.zeros((2, 6)), np.zeros(2), np.zeros((2, 2, 4)))
+        batch.step(actions)
     with pytest.raises(ValueError, match="shape"):
-        control_step(state, np.zeros((3, 4)), np.zeros((2, 6)), np.zeros(2), np.zeros((2, 2, 4)))
-    np.testing.assert_array_equal(state.values, HeliState.initial(2).values)
+        batch.step(np.zeros((3, 4)))
+    np.testing.assert_array_equal(batch.state.values, HeliState.initial(2).values)
+    assert not batch.state.n.any() and batch.np_random.bit_generator.state == generator  # nothing drawn
 
 
 def test_output_layout_constants() -> None:

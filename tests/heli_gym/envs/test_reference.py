@@ -7,11 +7,8 @@ import pytest
 
 from heli_gym.baselines import weak_baseline
 from heli_gym.dynamics.params import DEFAULT_PARAMS
-from heli_gym.dynamics.state import HeliState
 from heli_gym.envs.heli_competition import HeliCompetitionEnv
-from heli_gym.envs.simulator import control_step
-from heli_gym.noise import JavaRandom
-from heli_gym.tasks.mdps import wind_model
+from heli_gym.envs.simulator import HeliBatch
 
 ATOL = 1e-12  # spec §9.2: trajectories to ~1e-12 (the implementation attains exact equality)
 TRIM = np.array([0.02, 0.0, 0.0, 0.23])
@@ -62,18 +59,15 @@ def test_closed_loop_follows_reference(which: str, request: pytest.FixtureReques
 
 @pytest.mark.parametrize("which", ["ref_nonoise", "ref_seed42"])
 def test_batched_core_replay(which: str, request: pytest.FixtureRequest) -> None:
-    """The pure batched core with B = 2 (both files at once would need two winds; use one file twice)."""
+    """The batched simulator with B = 2, each helicopter with its own Java stream seeded 42.
+
+    Both files at once would need two winds: one file is replayed twice.
+    """
     ref = request.getfixturevalue(which)
-    noisy = which == "ref_seed42"
-    wind = wind_model("2009", mdp=0)
-    kinds = np.full(2, wind.kind_code)
-    coefs = np.stack([wind.coefficients] * 2)
-    state = HeliState.initial(2)
-    java = JavaRandom(42)
+    batch = HeliBatch(2, mdp=0, rng="java", noise=which == "ref_seed42")
+    batch.reset(seeds=[42, 42])
     for t in range(1, 201):
-        eps = java.standard_normals(6) if noisy else np.zeros(6)
-        result = control_step(state, np.stack([ref.actions[t]] * 2), np.stack([eps] * 2), kinds, coefs)
-        state = result.state
+        result = batch.step(np.stack([ref.actions[t]] * 2))
         for b in range(2):
             np.testing.assert_allclose(result.observation[b], ref.observations[t], rtol=0, atol=ATOL)
             assert result.reward[b] == pytest.approx(ref.rewards[t], abs=ATOL)

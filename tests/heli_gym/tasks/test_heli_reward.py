@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from heli_gym.dynamics.params import DEFAULT_PARAMS
-from heli_gym.dynamics.state import HeliState
 from heli_gym.envs.heli_competition import HeliCompetitionEnv
-from heli_gym.envs.simulator import control_step
+from heli_gym.envs.simulator import HeliBatch
 from heli_gym.tasks.reward import REWARD_TERMS, crash_penalty, quadratic_reward, reward_from_state
 
 
@@ -29,14 +28,13 @@ def test_crash_penalty() -> None:
 
 def test_numpy_reward_equals_kernel_bit_for_bit() -> None:
     rng = np.random.default_rng(0)
-    state = HeliState.initial(32)
-    state.values[:, :9] = rng.normal(0, 1.0, (32, 9))
-    state.n[:] = rng.integers(0, 6000, 32)
-    state.n[:4] = 5999
-    result = control_step(
-        state, rng.uniform(-1, 1, (32, 4)), rng.normal(size=(32, 6)), np.zeros(32), np.zeros((32, 2, 4))
-    )
-    s = result.state
+    batch = HeliBatch(32, version="none")
+    batch.reset(seeds=[0] + [None] * 31)
+    batch.state.values[:, :9] = rng.normal(0, 1.0, (32, 9))
+    batch.state.n[:] = rng.integers(0, 6000, 32)
+    batch.state.n[:4] = 5999
+    result = batch.step(rng.uniform(-1, 1, (32, 4)))
+    s = batch.state
     terminal = s.crashed | (s.n >= 6000)
     expected = reward_from_state(s.world_vel, s.world_pos, s.rates, s.quat, terminal, s.n)
     np.testing.assert_array_equal(result.reward, expected)
