@@ -198,22 +198,32 @@ def run_sb3(spec: RunSpec) -> RunOutcome:
         label=spec.run_id,
         on_checkpoint=_partial_writer(spec, kwargs),
     )
-    model.learn(total_timesteps=spec.budget_steps, callback=callback)
-    final = _evaluator(spec, predict, spec.eval_episodes)()
-    model_path = None
-    if spec.save_model:
-        path = _model_file(spec)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        model.save(path)
-        if norm is not None:
-            norm.save(str(path) + "_vecnormalize.pkl")
-        model_path = str(path.relative_to(spec.out_dir)) + ".zip"
+    final, model_path = _learn_evaluate_save(spec, model, callback, predict, norm)
     env.close()
     settings = effective_settings(model, kwargs)
     settings.update(
         n_envs=spec.algo_spec.n_envs, normalize=spec.algo_spec.normalize, vec_env=type(env.unwrapped).__name__
     )
     return _outcome(callback, final, model.num_timesteps, settings, model_path)
+
+
+def _learn_evaluate_save(
+    spec: RunSpec, model: Any, callback: SuiteCallback, predict: Any, norm: Any = None
+) -> tuple[FlightStats, str | None]:
+    """Learn for the budget, evaluate the final policy, save it (and ``norm``'s statistics) if asked.
+
+    :return: the final evaluation, and the saved model's path relative to ``spec.out_dir`` (None: not saved).
+    """
+    model.learn(total_timesteps=spec.budget_steps, callback=callback)
+    final = _evaluator(spec, predict, spec.eval_episodes)()
+    if not spec.save_model:
+        return final, None
+    path = _model_file(spec)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model.save(path)
+    if norm is not None:
+        norm.save(str(path) + "_vecnormalize.pkl")
+    return final, str(path.relative_to(spec.out_dir)) + ".zip"
 
 
 def _outcome(
@@ -258,14 +268,7 @@ def run_pilco(spec: RunSpec) -> RunOutcome:
         label=spec.run_id,
         on_checkpoint=_partial_writer(spec, {"policy": policy, **kwargs}),
     )
-    model.learn(total_timesteps=spec.budget_steps, callback=callback)
-    final = _evaluator(spec, predict, spec.eval_episodes)()
-    model_path = None
-    if spec.save_model:
-        path = _model_file(spec)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        model.save(path)
-        model_path = str(path.relative_to(spec.out_dir)) + ".zip"
+    final, model_path = _learn_evaluate_save(spec, model, callback, predict)
     env.close()
     settings = effective_settings(model, kwargs)
     settings["policy"] = policy
