@@ -158,15 +158,14 @@ def test_report_marks_missing_cells_not_run(sweep: Path, tmp_path: Path) -> None
     assert "images/heli_suite_learning_curves_mdp0.png" in text
 
 
-def test_generalisation_matrix_with_weak_reference(sweep: Path) -> None:
-    rc = heli_suite.main(
+def _generalise(out: Path, *args: str) -> int:
+    """``heli_suite generalise`` over MDPs 0 and 1, one flight each, with the fast env settings."""
+    return heli_suite.main(
         [
             "generalise",
             "--out",
-            str(sweep),
-            "--algos",
-            "weak",
-            "--include-weak",
+            str(out),
+            *args,
             "--mdps",
             "0",
             "1",
@@ -176,6 +175,10 @@ def test_generalisation_matrix_with_weak_reference(sweep: Path) -> None:
             ENV_KWARGS,
         ]
     )
+
+
+def test_generalisation_matrix_with_weak_reference(sweep: Path) -> None:
+    rc = _generalise(sweep, "--algos", "weak", "--include-weak")
     assert rc == 0
     result = json.loads((sweep / "generalisation.json").read_text())
     assert [c["mdp"] for c in result["rows"][0]["cells"]] == [0, 1]
@@ -247,20 +250,7 @@ def test_pilco_tiny_budget_and_generalisation(tmp_path: Path) -> None:
     _check_record(record)
     assert record["model_path"] and (tmp_path / record["model_path"]).exists()
     assert record["total"]["episodes"] >= 1
-    rc = heli_suite.main(
-        [
-            "generalise",
-            "--out",
-            str(tmp_path),
-            "--mdps",
-            "0",
-            "1",
-            "--flights",
-            "1",
-            "--env-kwargs",
-            ENV_KWARGS,
-        ]
-    )
+    rc = _generalise(tmp_path)
     assert rc == 0
 
 

@@ -385,13 +385,19 @@ def test_predict_float64_action_space_and_bounds():
     assert actions.min() < 0.0 and actions.max() > 2.0  # large weights reach both ends of [-1, 3]
 
 
+def _one_weight(value: float) -> torch.nn.Linear:
+    """A float64 ``Linear(1, 1)`` without bias whose weight is ``value``: a one-parameter objective."""
+    module = torch.nn.Linear(1, 1, bias=False).double()
+    with torch.no_grad():
+        module.weight.fill_(value)
+    return module
+
+
 def test_lbfgs_backs_off_from_non_finite_points():
     from sb3_pilco.common.warnings import PILCONumericalError
     from sb3_pilco.pilco.optimise import minimise_lbfgs
 
-    module = torch.nn.Linear(1, 1, bias=False).double()
-    with torch.no_grad():
-        module.weight.fill_(0.0)
+    module = _one_weight(0.0)
 
     def objective() -> torch.Tensor:
         w = module.weight.sum()
@@ -410,9 +416,7 @@ def test_lbfgs_backs_off_from_non_finite_points():
 def test_lbfgs_restarts_when_the_start_fails():
     from sb3_pilco.pilco.optimise import minimise_lbfgs
 
-    module = torch.nn.Linear(1, 1, bias=False).double()
-    with torch.no_grad():
-        module.weight.fill_(0.0)
+    module = _one_weight(0.0)
 
     def objective() -> torch.Tensor:
         w = module.weight.sum()
