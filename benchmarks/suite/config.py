@@ -66,19 +66,15 @@ ALGOS: dict[str, AlgoSpec] = {
             description="Competition weak baseline (fixed linear controller, spec heli_competition §9.1)",
             prior_knowledge="Hand-designed controller",
         ),
-        AlgoSpec(
-            name="pilco-linear",
-            family="pilco",
-            description="sb3_pilco PILCO, LinearPolicy, library defaults",
-            kwargs={"policy": "LinearPolicy"},
-            default_budget=30_000,
-        ),
-        AlgoSpec(
-            name="pilco-rbf",
-            family="pilco",
-            description="sb3_pilco PILCO, RBFPolicy, library defaults",
-            kwargs={"policy": "RBFPolicy"},
-            default_budget=30_000,
+        *(
+            AlgoSpec(
+                name=f"pilco-{short}",
+                family="pilco",
+                description=f"sb3_pilco PILCO, {policy}, library defaults",
+                kwargs={"policy": policy},
+                default_budget=30_000,
+            )
+            for short, policy in (("linear", "LinearPolicy"), ("rbf", "RBFPolicy"))
         ),
         AlgoSpec(
             name="sac-default",

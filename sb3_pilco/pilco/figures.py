@@ -48,12 +48,7 @@ def cost_figure(
     shown = min(len(real_cost), max(3 * horizon, horizon + 20))
     ax.plot(t_real[:shown], real_cost[:shown], "k.-", markersize=3, label="real cost")
     ax.axvline(horizon, color="grey", linestyle=":", linewidth=1)
-    ax.set_xlabel("time step t")
-    ax.set_ylabel("immediate cost")
-    ax.set_title(title or "predicted vs real cost (last trial)")
-    ax.legend(loc="best", fontsize="small")
-    fig.tight_layout()
-    return fig
+    return _finish(fig, ax, "immediate cost", title or "predicted vs real cost (last trial)")
 
 
 def nlpd_figure(
@@ -70,9 +65,14 @@ def nlpd_figure(
     ax.fill_between(t, optimal_mean - 2 * optimal_std, optimal_mean + 2 * optimal_std, color="red", alpha=0.2)
     ax.plot(t, optimal_mean, color="red", label="optimal NLPD (±2σ)")
     ax.plot(t, nlpd, "k-", linewidth=0.8, label="NLPD")
+    return _finish(fig, ax, "NLPD", title or "NLPD along the last trial")
+
+
+def _finish(fig: Any, ax: Any, ylabel: str, title: str) -> Any:
+    """Label the axes (time, ``ylabel``), set the title and the legend, tighten the layout; return ``fig``."""
     ax.set_xlabel("time step t")
-    ax.set_ylabel("NLPD")
-    ax.set_title(title or "NLPD along the last trial")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.legend(loc="best", fontsize="small")
     fig.tight_layout()
     return fig
