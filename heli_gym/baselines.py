@@ -15,6 +15,7 @@ trajectories exactly. Without noise and wind it hovers for the full 6000 steps (
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["WEAK_BASELINE_GAINS", "weak_baseline"]
 
@@ -45,7 +46,7 @@ def _weak_baseline_row(o: list[float]) -> list[float]:
     ]
 
 
-def weak_baseline(obs: np.ndarray) -> np.ndarray:
+def weak_baseline(obs: npt.ArrayLike) -> np.ndarray:
     """Action of the weak baseline controller for one observation or a batch (§9.1).
 
     The result is not clipped: the env clamps actions to [−1, 1] itself (near hover the baseline stays

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, SupportsFloat
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -301,7 +301,7 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return obs, info
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one control step of 0.1 s (§4.3): the simulator's step of its one helicopter.
 
         :param action: ``(4,)`` aileron, elevator, rudder, collective; clipped to [−1, 1].
