@@ -8,6 +8,7 @@ import sys
 
 import gymnasium as gym
 import numpy as np
+import numpy.typing as npt
 import pytest
 from gymnasium.error import DependencyNotInstalled
 
@@ -16,7 +17,7 @@ from heli_gym.rendering.frame import cost_fraction, draw_frame, scene_extent
 from heli_gym.rendering.geometry import Camera, quat_to_matrix
 
 
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+def _axis_angle(axis: npt.ArrayLike, angle: float) -> np.ndarray:
     """Quaternion (x, y, z, w) of a rotation about ``axis`` by ``angle``."""
     axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
     return np.concatenate([np.sin(angle / 2) * axis, [np.cos(angle / 2)]])
@@ -355,6 +356,7 @@ def test_env_render_rgb_array_changes_with_the_state() -> None:
         for _ in range(5):
             obs, *_ = env.step(heli_gym.baselines.weak_baseline(obs))
         later = env.render()
+        assert isinstance(later, np.ndarray)
         assert later.shape == first.shape and later.dtype == np.uint8
         assert not np.array_equal(first, later)
     finally:
@@ -375,12 +377,13 @@ def test_env_render_human_opens_a_window() -> None:
         twin.reset(seed=0)
         assert pygame.display.get_caption()[0] == "HeliCompetition"
         first = twin.render()
+        assert isinstance(first, np.ndarray)
         np.testing.assert_array_equal(_shown(), first)
         action = np.array([0.3, -0.2, 0.1, 0.5])
         env.step(action)
         twin.step(action)
         later = twin.render()
-        assert not np.array_equal(later, first)
+        assert isinstance(later, np.ndarray) and not np.array_equal(later, first)
         np.testing.assert_array_equal(_shown(), later)
     finally:
         env.close()

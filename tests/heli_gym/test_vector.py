@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from heli_gym.baselines import weak_baseline
@@ -19,6 +20,7 @@ def test_vec_env_equals_single_envs_bit_for_bit(rng: str) -> None:
     venv = HeliVecEnv(batch, rng=rng, mdp=[3, 5, 3, 0][:batch], max_steps=40)
     venv.seed(100)
     obs = venv.reset()
+    assert isinstance(obs, np.ndarray)
     envs = [HeliCompetitionEnv(rng=rng, mdp=[3, 5, 3, 0][i], max_steps=40) for i in range(batch)]
     for i, env in enumerate(envs):
         env.reset(seed=100 + i)
@@ -26,6 +28,7 @@ def test_vec_env_equals_single_envs_bit_for_bit(rng: str) -> None:
     for _ in range(100):
         actions = weak_baseline(obs)
         obs, rewards, dones, infos = venv.step(actions)
+        assert isinstance(obs, np.ndarray)
         for i, env in enumerate(envs):
             o, r, terminated, truncated, _ = env.step(actions[i])
             assert dones[i] == (terminated or truncated) and rewards[i] == r
@@ -43,11 +46,12 @@ def test_batch_is_a_vecenv_with_same_step_reset() -> None:
     assert isinstance(venv, VecEnv) and venv.num_envs == 2
     assert venv.observation_space.shape == (12,) and venv.action_space.shape == (4,)
     obs = venv.reset()
-    assert obs.shape == (2, 12) and not obs.any()
+    assert isinstance(obs, np.ndarray) and obs.shape == (2, 12) and not obs.any()
     actions = np.array([[0.02, 0.0, 0.0, 0.23], [1.0, -1.0, 1.0, 1.0]])  # hover trim; a violent manoeuvre
     crash_step = None
     for step in range(1, 4):
         obs, rewards, dones, infos = venv.step(actions)
+        assert isinstance(obs, np.ndarray)
         assert rewards.dtype == np.float64 and dones.dtype == bool and len(infos) == 2
         assert dones[0] == (step == 3)
         if dones[1] and crash_step is None:
@@ -58,7 +62,7 @@ def test_batch_is_a_vecenv_with_same_step_reset() -> None:
     assert infos[0]["TimeLimit.truncated"] is True and infos[0]["crashed"] is False
     assert infos[0]["terminal_observation"].any() and not obs[0].any()  # obs is the next episode's first
     assert venv.get_attr("mdp") == [0, 0] and venv.get_attr("render_mode", [1]) == [None]
-    assert venv.env_is_wrapped(VecMonitor) == [False, False]
+    assert venv.env_is_wrapped(Monitor) == [False, False]
     with pytest.raises(AttributeError):
         venv.get_attr("no_such_attribute")
 
@@ -70,6 +74,7 @@ def test_vec_env_options_and_seed_apply_once() -> None:
     venv.reset()
     assert venv.get_attr("mdp") == [4, 4]
     first = venv.step(np.zeros((2, 4)))[0]
+    assert isinstance(first, np.ndarray)
     env = HeliCompetitionEnv(mdp=4, rng="java")
     env.reset(seed=7)
     np.testing.assert_array_equal(first[0], env.step(np.zeros(4))[0])
@@ -86,9 +91,12 @@ def test_vec_monitor_and_noise_carry_over() -> None:
     venv.seed(0)
     obs = venv.reset()
     for _ in range(4):
+        assert isinstance(obs, np.ndarray)
         obs, _, dones, infos = venv.step(weak_baseline(obs))
     assert dones.all() and all("episode" in info for info in infos)
-    assert venv.unwrapped.state.noise.any()  # the disturbance carried over into the new episodes
+    heli = venv.unwrapped
+    assert isinstance(heli, HeliVecEnv)
+    assert heli.state.noise.any()  # the disturbance carried over into the new episodes
 
 
 def test_batch_per_row_tasks_and_errors() -> None:

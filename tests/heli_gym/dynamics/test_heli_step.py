@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -121,7 +122,7 @@ def _step_from(
 
 
 # Batches covering every wind kind: the ten sinusoidal winds of 2009, a static 2008 wind, no wind.
-WIND_BATCHES = (
+WIND_BATCHES: tuple[dict[str, Any], ...] = (
     {"version": "2009", "mdp": [i % 10 for i in range(62)]},
     {"version": "2008", "wind_params": (0.3, -0.7), "num_envs": 1},
     {"version": "none", "num_envs": 1},

@@ -19,7 +19,14 @@ from heli_gym.dynamics.quaternion import (
 def _unit(rng: np.random.Generator) -> tuple[float, float, float, float]:
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
-    return tuple(float(v) for v in q)
+    x, y, z, w = (float(v) for v in q)
+    return x, y, z, w
+
+
+def _vec3(a: np.ndarray) -> tuple[float, float, float]:
+    """The three entries of ``a`` as Python floats."""
+    x, y, z = (float(v) for v in a)
+    return x, y, z
 
 
 def _matrix(q: tuple[float, float, float, float]) -> np.ndarray:
@@ -60,7 +67,7 @@ def test_rotations_match_matrix_and_are_inverse() -> None:
     rng = np.random.default_rng(1)
     for _ in range(50):
         q = _unit(rng)
-        v = tuple(float(x) for x in rng.normal(size=3))
+        v = _vec3(rng.normal(size=3))
         world = rotate_body_to_world(q, v)
         np.testing.assert_allclose(world, _matrix(q) @ np.array(v), atol=1e-14)
         np.testing.assert_allclose(rotate_world_to_body(q, world), v, atol=1e-14)
@@ -77,7 +84,7 @@ def test_rotation_vector_both_branches(scale: float) -> None:
     rng = np.random.default_rng(2)
     phi = rng.normal(size=3)
     phi *= scale / np.linalg.norm(phi)
-    q = np.array(quat_from_rotation_vector(tuple(float(v) for v in phi)))
+    q = np.array(quat_from_rotation_vector(_vec3(phi)))
     angle = np.linalg.norm(phi)
     expected = np.array([*(np.sin(angle / 2) * phi / angle), np.cos(angle / 2)])
     np.testing.assert_allclose(q, expected, atol=1e-13)

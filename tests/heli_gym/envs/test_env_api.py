@@ -12,6 +12,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
@@ -78,6 +79,7 @@ def test_sb3_check_env_only_dtype_warning() -> None:
 def test_spaces_and_metadata() -> None:
     env = HeliCompetitionEnv()
     high = np.array([5, 5, 5, 20, 20, 20, 12.566, 12.566, 12.566, 1, 1, 1], dtype=np.float64)
+    assert isinstance(env.observation_space, spaces.Box) and isinstance(env.action_space, spaces.Box)
     assert env.observation_space.dtype == np.float64 and env.action_space.dtype == np.float64
     np.testing.assert_array_equal(env.observation_space.high, high)
     np.testing.assert_array_equal(env.observation_space.low, -high)
@@ -87,8 +89,10 @@ def test_spaces_and_metadata() -> None:
     layout = env.metadata["observation_layout"]
     assert isinstance(layout, StateLayout) and layout is env.observation_layout
     assert layout == OBSERVATION_LAYOUT == HeliCompetitionEnv.metadata["observation_layout"]
-    assert gym.make(ENV_ID).unwrapped.observation_layout == layout
+    made = gym.make(ENV_ID).unwrapped
+    assert isinstance(made, HeliCompetitionEnv) and made.observation_layout == layout
     unclipped = HeliCompetitionEnv(clip_obs=False)
+    assert isinstance(unclipped.observation_space, spaces.Box)
     assert np.isinf(unclipped.observation_space.high).all()
 
 
@@ -182,10 +186,12 @@ def test_sb3_make_vec_env_terminal_observation() -> None:
     venv = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"max_steps": 5})
     obs = venv.reset()
     for _ in range(4):
+        assert isinstance(obs, np.ndarray)
         obs, _, dones, _ = venv.step(weak_baseline(obs))
         assert not dones.any()
+    assert isinstance(obs, np.ndarray)
     obs, _, dones, infos = venv.step(weak_baseline(obs))
-    assert dones.all()
+    assert isinstance(obs, np.ndarray) and dones.all()
     for info in infos:
         assert info["terminal_observation"].shape == (12,) and info["TimeLimit.truncated"] is True
     assert not obs.any()  # already the first observation of the next episode
@@ -218,12 +224,12 @@ def test_render_rgb_array() -> None:
     env = HeliCompetitionEnv(render_mode="rgb_array")
     obs, _ = env.reset(seed=0)
     frame = env.render()
-    assert frame.shape == (480, 480, 3) and frame.dtype == np.uint8
+    assert frame is not None and frame.shape == (480, 480, 3) and frame.dtype == np.uint8
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 1  # not one flat colour
     np.testing.assert_array_equal(env.render(), frame)  # rendering does not change the state
     env.step(weak_baseline(obs))
     later = env.render()
-    assert later.shape == (480, 480, 3) and not np.array_equal(later, frame)
+    assert later is not None and later.shape == (480, 480, 3) and not np.array_equal(later, frame)
     env.close()
 
 

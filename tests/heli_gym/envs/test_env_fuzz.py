@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -66,11 +67,15 @@ def _assert_unchanged(made, before: tuple) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- actions
+# The bits of a float dtype from its itemsize (bytes), typed as st.floats(width=...) takes them
+FLOAT_WIDTHS: dict[int, Literal[16, 32, 64]] = {2: 16, 4: 32, 8: 64}
+
+
 def _finite_elements(dtype: np.dtype) -> st.SearchStrategy | None:
     """Finite values over the whole range of ``dtype`` (huge ones included); None: hypothesis' default."""
     dtype = np.dtype(dtype)
     if dtype.kind == "f":
-        return st.floats(allow_nan=False, allow_infinity=False, width=8 * dtype.itemsize)
+        return st.floats(allow_nan=False, allow_infinity=False, width=FLOAT_WIDTHS[dtype.itemsize])
     return None  # every int / bool value is finite
 
 
