@@ -46,6 +46,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -124,7 +125,11 @@ def time_batch_step(batch: int, steps: int) -> Timing:
     """``HeliBatch.step`` (noise draws and output arrays included)."""
     sim = HeliBatch(batch)
     sim.reset(seeds=[0] + [None] * (batch - 1))
-    return _time_calls(batch, steps, lambda actions: sim.step(actions).observation)
+
+    def call(actions: np.ndarray) -> np.ndarray:
+        return sim.step(actions).observation
+
+    return _time_calls(batch, steps, call)
 
 
 def time_vec_env(batch: int, steps: int) -> Timing:
@@ -132,7 +137,18 @@ def time_vec_env(batch: int, steps: int) -> Timing:
     venv = HeliVecEnv(batch)
     venv.seed(0)
     venv.reset()
-    return _time_calls(batch, steps, lambda actions: venv.step(actions)[0])
+
+    def call(actions: np.ndarray) -> np.ndarray:
+        obs = venv.step(actions)[0]
+        assert isinstance(obs, np.ndarray)  # HeliVecEnv observations are one (B, 12) array
+        return obs
+
+    return _time_calls(batch, steps, call)
+
+
+def time_single_env(case: str, steps: int) -> Timing:
+    """A fresh single env of ``case`` flown for ``steps`` steps."""
+    return fly_single(make_single_env(case), steps)
 
 
 def best_of(repeats: int, run: Callable[[], Timing]) -> dict:
@@ -144,10 +160,7 @@ def run(steps: int, batch_sizes: list[int], repeats: int) -> dict:
     """All measurements."""
     for case in SINGLE_ENV_CASES:  # warm-up and compilation
         fly_single(make_single_env(case), 200)
-    single = {
-        case: best_of(repeats, lambda case=case: fly_single(make_single_env(case), steps))
-        for case in SINGLE_ENV_CASES
-    }
+    single = {case: best_of(repeats, partial(time_single_env, case, steps)) for case in SINGLE_ENV_CASES}
     batched = {}
     for batch in batch_sizes:
         n_steps = max(100, steps // batch)
@@ -156,10 +169,10 @@ def run(steps: int, batch_sizes: list[int], repeats: int) -> dict:
         batched[str(batch)] = {
             "steps": n_steps,
             "threads": numba.get_num_threads(),
-            "kernel": best_of(repeats, lambda b=batch, s=n_steps: time_kernel(b, s)),
-            "kernel_parallel": best_of(repeats, lambda b=batch, s=n_steps: time_kernel(b, s, parallel=True)),
-            "batch_step": best_of(repeats, lambda b=batch, s=n_steps: time_batch_step(b, s)),
-            "vec_env_step": best_of(repeats, lambda b=batch, s=n_steps: time_vec_env(b, s)),
+            "kernel": best_of(repeats, partial(time_kernel, batch, n_steps)),
+            "kernel_parallel": best_of(repeats, partial(time_kernel, batch, n_steps, parallel=True)),
+            "batch_step": best_of(repeats, partial(time_batch_step, batch, n_steps)),
+            "vec_env_step": best_of(repeats, partial(time_vec_env, batch, n_steps)),
         }
     return {"single_env_steps_per_second": single, "batched_core_helicopter_steps_per_second": batched}
 
