@@ -61,8 +61,9 @@ class StepArrays(NamedTuple):
     A simulator (:class:`~heli_gym.envs.simulator.HeliBatch`) builds it once from its own arrays, which the
     kernels then update in place, and builds it again when one of them is replaced (a new task's wind memo).
     The kernels take it, or its plain tuple ``tuple(arrays)``: they name the fields again inside
-    (``StepArrays(*fields)``), and numba's dispatcher types a plain tuple about 1 µs faster than a named one,
-    a tenth of an env step, so the simulator passes the plain tuple.
+    (``StepArrays(*fields)``). Numba's dispatcher types a plain tuple faster than a named one, and separate
+    arrays faster still, so the simulator's fused step from Python takes the fields one by one
+    (:func:`~heli_gym.envs.simulator.step_and_reward`).
 
     :param values: ``(B, 19)`` float64 state (:class:`~heli_gym.dynamics.state.HeliState` ``.values``),
         updated.

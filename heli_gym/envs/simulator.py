@@ -18,6 +18,7 @@ from __future__ import annotations
 import numbers
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from math import isfinite
 from typing import Any
 
 import numpy as np
@@ -89,7 +90,17 @@ def finish_step(
 
 @njit(cache=True)
 def step_and_reward(
-    fields: tuple,
+    values: np.ndarray,
+    n: np.ndarray,
+    crashed: np.ndarray,
+    eps: np.ndarray,
+    wind_kind: np.ndarray,
+    wind_coef: np.ndarray,
+    wind_table: np.ndarray,
+    wind_slot: np.ndarray,
+    params: np.ndarray,
+    check_altitude: bool,
+    clip_obs: bool,
     action: np.ndarray,
     max_steps: int,
     penalty_per_step: float,
@@ -99,13 +110,32 @@ def step_and_reward(
     """One step of the simulator, in place: the physics (§4.3 steps 1–4), then the task's part (step 5, §5).
 
     :func:`~heli_gym.dynamics.step.step_kernel` followed by :func:`finish_step`, compiled into one call (a
-    call of a numba function from Python costs about 1 µs, a tenth of an env step). The arguments are theirs.
+    call of a numba function from Python has a fixed cost of its own).
+
+    The first eleven arguments are the fields of :class:`~heli_gym.dynamics.step.StepArrays`, in order: the
+    simulator calls ``step_and_reward(*arrays, action, ...)``. This one entry point from Python spells them
+    out because numba's dispatcher unboxes separate arrays faster than a tuple of them, which made the env
+    measurably slower (``benchmarks/env_speed.py --baseline-rev``); inside, they are one ``StepArrays``
+    again. The other arguments are those of the two kernels.
 
     Numba's cache of this function checks only this file: after editing ``heli_gym/dynamics`` or
     ``heli_gym/tasks/reward.py``, delete the ``*.nbi``/``*.nbc`` files (see :mod:`heli_gym.dynamics`).
 
     :return: −1, or the first row whose action is not finite (then nothing is changed).
     """
+    fields = (
+        values,
+        n,
+        crashed,
+        eps,
+        wind_kind,
+        wind_coef,
+        wind_table,
+        wind_slot,
+        params,
+        check_altitude,
+        clip_obs,
+    )
     bad = step_kernel(fields, action, out)
     if bad < 0:
         finish_step(fields, max_steps, penalty_per_step, out, ends)
@@ -222,7 +252,7 @@ class HeliBatch:
         self._action_shape = (batch, 4)
         self._out_shape = (batch, OUT_SIZE)
         self._ends = np.zeros((2, batch), dtype=bool)
-        self._kernel_fields: tuple = ()
+        self._kernel_fields: tuple[Any, ...] = ()
         self.set_tasks(range(batch), mdps, self._split_wind_params(wind_params))
         self.np_random = np.random.default_rng()
         self._java_states: np.ndarray | None = None
@@ -378,7 +408,11 @@ class HeliBatch:
             act = actions  # the fast path of the env and the vector env
         else:
             act = as_real_array(actions, (self.num_envs, 4), "actions")
-        bad = first_bad_row(act)
+        if self.num_envs == 1:  # the env's case: four Python floats are checked faster than a compiled call
+            a0, a1, a2, a3 = act[0].tolist()
+            bad = -1 if isfinite(a0) and isfinite(a1) and isfinite(a2) and isfinite(a3) else 0
+        else:
+            bad = first_bad_row(act)
         if bad >= 0:
             where = f" (row {bad})" if self.num_envs > 1 else ""
             raise ValueError(f"action must be finite (NaN and inf are not allowed), got {act[bad]}{where}")
@@ -402,7 +436,10 @@ class HeliBatch:
         self._draw_eps()
         out = np.empty(self._out_shape)
         if not self.parallel:
-            step_and_reward(self._kernel_fields, act, self.max_steps, self._penalty_per_step, out, self._ends)
+            # numba's stub types the call by the signature, and mypy cannot count the unpacked fields
+            step_and_reward(  # type: ignore[call-arg]
+                *self._kernel_fields, act, self.max_steps, self._penalty_per_step, out, self._ends
+            )
             return out, self._ends
         # The threaded physics cannot be called from a cached kernel (numba then crashes on loading the
         # cache), so it is one call and the task's part another (the extra call is nothing next to a large B).

@@ -111,7 +111,7 @@ def test_fused_step_equals_physics_then_reward() -> None:
             wind_table=memo.table, wind_slot=slots, params=p, check_altitude=False, clip_obs=True,
         )  # fmt: skip
 
-    assert step_and_reward(tuple(arrays(fused)), actions, 6000, penalty, out_fused, ends) == -1
+    assert step_and_reward(*arrays(fused), actions, 6000, penalty, out_fused, ends) == -1
     assert step_kernel(arrays(split), actions, out_split) == -1  # the named structure works as well
     write_rewards(split.values, split.n, split.crashed, 6000, penalty, out_split)
     np.testing.assert_array_equal(out_fused, out_split)
