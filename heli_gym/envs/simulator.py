@@ -250,6 +250,7 @@ class HeliBatch:
         self._wind_slot = np.full(batch, -1, dtype=np.int64)
         self._eps = np.zeros((batch, 6), dtype=np.float64)
         self._action_shape = (batch, 4)
+        self._action_strides = np.empty(self._action_shape).strides  # those of a C-contiguous float64 array
         self._out_shape = (batch, OUT_SIZE)
         self._ends = np.zeros((2, batch), dtype=bool)
         self._kernel_fields: tuple[Any, ...] = ()
@@ -403,13 +404,13 @@ class HeliBatch:
             type(actions) is np.ndarray
             and actions.dtype is _FLOAT64
             and actions.shape == self._action_shape
-            and actions.flags.c_contiguous
+            and actions.strides == self._action_strides  # C-contiguous (cheaper to ask than ``flags``)
         ):
             act = actions  # the fast path of the env and the vector env
         else:
             act = as_real_array(actions, (self.num_envs, 4), "actions")
         if self.num_envs == 1:  # the env's case: four Python floats are checked faster than a compiled call
-            a0, a1, a2, a3 = act[0].tolist()
+            ((a0, a1, a2, a3),) = act.tolist()
             bad = -1 if isfinite(a0) and isfinite(a1) and isfinite(a2) and isfinite(a3) else 0
         else:
             bad = first_bad_row(act)
@@ -498,5 +499,6 @@ class HeliBatch:
     def __setstate__(self, state: dict[str, Any]) -> None:
         """Restore a pickled batch, with a fresh wind memo, and bind the kernel's arrays to it."""
         self.__dict__.update(state)
+        self._action_strides = np.empty(self._action_shape).strides  # (pickles of older versions lack it)
         self._wind_slot = self._wind_memo.assign(self.wind_kind, self.wind_coef, fill=self.parallel)
         self._bind_kernel()
