@@ -96,8 +96,9 @@ class PILCO(BaseAlgorithm):
     :param policy_opt_precondition: search over the policy parameters in units of the spread of the policy
         input over the data (gains per input std, RBF centres in input stds; a diagonal change of variables,
         :meth:`~sb3_pilco.pilco.policies.PILCOPolicy.optimisation_scales`). It reaches the same J in fewer
-        evaluations, but learned in more flights on three of ten MDPs (see the docs), so it is off by default
-        (the parameters' own units, as pilco-matlab).
+        evaluations, and with ``policy_opt_stall=(5, 1e-3)`` learned in fewer flights on nine of ten MDPs
+        but did not fly the tenth (``docs/modules/pilco.md``, *Speed*), so it is off by default (the
+        parameters' own units, as pilco-matlab).
     :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions: an int (default
         300), ``"auto"`` (``n_inducing``: once the data outgrow the inducing set, as pilco-matlab's ``N > M``;
         cheaper, but it learned in more flights on MDPs 1, 5 and 6, see the docs) or None (never).
