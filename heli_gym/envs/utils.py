@@ -11,6 +11,7 @@ import numpy as np
 __all__ = ["as_real_array", "check_bool", "check_choice", "check_positive_int"]
 
 _REAL_KINDS = frozenset("biuf")  # bool, signed and unsigned integers, floats: what Box(float64) can hold
+_FLOAT64 = np.dtype(np.float64)
 
 
 def as_real_array(value: Any, shape: tuple[int, ...], name: str = "action") -> np.ndarray:
@@ -27,8 +28,11 @@ def as_real_array(value: Any, shape: tuple[int, ...], name: str = "action") -> n
     :raises TypeError: for entries that are not real numbers.
     :raises ValueError: for a ragged nesting, a wrong shape, or an integer too large for float64.
     """
-    if type(value) is np.ndarray and value.shape == shape and value.dtype.kind in _REAL_KINDS:
-        return value.astype(np.float64)  # the common case, fast (a copy)
+    if type(value) is np.ndarray and value.shape == shape:  # the common cases, fast (a copy)
+        if value.dtype is _FLOAT64:
+            return value.copy()
+        if value.dtype.kind in _REAL_KINDS:
+            return value.astype(np.float64)
     try:
         raw = np.asarray(value)
     except (TypeError, ValueError, OverflowError) as e:  # ragged lists, ...
