@@ -104,11 +104,21 @@ def build_specs(args: argparse.Namespace) -> list[RunSpec]:
                         save_model=_applies(args.save_models, algo),
                         torch_threads=args.torch_threads,
                         vec_env=args.vec_env,
+                        resume=not args.no_resume,
                     )
                 )
     if args.skip_existing:
-        specs = [s for s in specs if not (Path(args.out) / "runs" / f"{s.run_id}.json").exists()]
+        specs = [s for s in specs if not is_complete(Path(args.out), s.run_id)]
     return specs
+
+
+def is_complete(out: Path, run_id: str) -> bool:
+    """Whether ``out`` holds the run's final record (status ``ok``; a ``partial`` or ``error`` one is not)."""
+    path = out / "runs" / f"{run_id}.json"
+    try:
+        return bool(read_json(path).get("status") == "ok")
+    except (OSError, ValueError):
+        return False
 
 
 def print_record(record: dict[str, Any]) -> None:
@@ -272,7 +282,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=DEFAULT_OUT)
     run.add_argument("--workers", type=int, default=1)
     run.add_argument("--backend", choices=BACKENDS, default="process")
-    run.add_argument("--skip-existing", action="store_true", help="skip runs whose JSON already exists")
+    run.add_argument(
+        "--skip-existing", action="store_true", help="skip runs whose complete record (status ok) exists"
+    )
+    run.add_argument(
+        "--no-resume",
+        action="store_true",
+        help="SAC/PPO: start over instead of going on from the run's resume state (<out>/resume/<run_id>/)",
+    )
     run.add_argument("--no-summary", action="store_true", help="do not rebuild summary.json and the figures")
     run.set_defaults(func=cmd_run)
 

@@ -146,6 +146,8 @@ class RunSpec:
     :param save_model: save the trained model next to the run JSON.
     :param torch_threads: ``torch.set_num_threads`` in the worker.
     :param vec_env: ``"auto"`` (HeliVecEnv for several PPO envs when it imports), ``"dummy"`` or ``"heli"``.
+    :param resume: SAC/PPO: go on from the run's resume state under ``<out>/resume/<run_id>/`` when there is
+        one with the same settings (``False``: start over; the old state is replaced at the first checkpoint).
     """
 
     algo: str
@@ -163,6 +165,7 @@ class RunSpec:
     save_model: bool = False
     torch_threads: int = 1
     vec_env: str = "auto"
+    resume: bool = True
 
     @property
     def run_id(self) -> str:

@@ -8,6 +8,7 @@ Training episodes are read from SB3's ``Monitor`` bookkeeping, either from the `
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -113,6 +114,10 @@ class SuiteCallback(BaseCallback):
     :param label: when given, one progress line per checkpoint is printed with this prefix.
     :param on_checkpoint: called with the callback after every checkpoint (the runner writes a partial record,
         so a run that is killed still leaves its curve behind).
+    :param save_resume: called with the callback at the first rollout start after each checkpoint past step 0,
+        where the learner's state is whole (every collected transition stored, the update done): the SB3
+        runner saves its resume state there. Its time is left out of the training wall time, as the
+        evaluations are.
     """
 
     def __init__(
@@ -125,6 +130,7 @@ class SuiteCallback(BaseCallback):
         max_wall_s: float = 0.0,
         label: str | None = None,
         on_checkpoint: Callable[[SuiteCallback], None] | None = None,
+        save_resume: Callable[[SuiteCallback], None] | None = None,
     ) -> None:
         super().__init__(verbose=0)
         self.evaluate = evaluate
@@ -135,9 +141,14 @@ class SuiteCallback(BaseCallback):
         self.max_wall_s = max_wall_s
         self.label = label
         self.on_checkpoint = on_checkpoint
+        self.save_resume = save_resume
         self.log = TrainingLog()
-        self._t0 = 0.0
+        self._t0 = time.perf_counter()
         self.eval_s = 0.0
+        self.save_s = 0.0
+        self._wall_before = 0.0
+        self._resumed = False
+        self._resume_due = False
         self._next_eval = 0
         self._seen = [0] * len(self.monitors) if self.monitors is not None else []
         self._evaluated_updates = -1
@@ -146,6 +157,8 @@ class SuiteCallback(BaseCallback):
     # --- SB3 hooks -------------------------------------------------------------------------------
     def _on_training_start(self) -> None:
         self._t0 = time.perf_counter()
+        if self._resumed:  # the restored curve already has this step's checkpoint, and the next one is set
+            return
         self.checkpoint()
         self._next_eval = self.eval_every
 
@@ -164,6 +177,11 @@ class SuiteCallback(BaseCallback):
             if updates > 0 and updates != self._evaluated_updates:
                 self._evaluated_updates = updates
                 self.checkpoint(trial=self.log.n_trials, iteration=updates)
+        if self._resume_due and self.save_resume is not None:
+            self._resume_due = False
+            start = time.perf_counter()
+            self.save_resume(self)
+            self.save_s += time.perf_counter() - start
 
     def _on_rollout_end(self) -> None:
         if self.monitors is not None:  # the step infos were already read in _on_step
@@ -171,12 +189,36 @@ class SuiteCallback(BaseCallback):
 
     # --- helpers ---------------------------------------------------------------------------------
     def wall_total(self) -> float:
-        """Seconds since training started, evaluations included."""
-        return time.perf_counter() - self._t0
+        """Seconds since training started, evaluations included (a resumed run: over all its parts)."""
+        return self._wall_before + time.perf_counter() - self._t0
 
     def elapsed(self) -> float:
-        """Training seconds since training started, the time spent in checkpoint evaluations left out."""
-        return self.wall_total() - self.eval_s
+        """Training seconds since training started, checkpoint evaluations and resume saves left out."""
+        return self.wall_total() - self.eval_s - self.save_s
+
+    def state_dict(self) -> dict[str, Any]:
+        """The bookkeeping a resumed run continues from (JSON-friendly): the log, the clocks, the next
+        checkpoint step and the step count."""
+        return {
+            "num_timesteps": int(self.num_timesteps),
+            "next_eval": int(self._next_eval),
+            "wall_total_s": self.wall_total(),
+            "eval_s": self.eval_s,
+            "save_s": self.save_s,
+            "stopped_because": self.stopped_because,
+            "log": dataclasses.asdict(self.log),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from a :meth:`state_dict`: the next training start takes no checkpoint of its own."""
+        self.log = TrainingLog(**state["log"])
+        self.num_timesteps = int(state["num_timesteps"])
+        self._next_eval = int(state["next_eval"])
+        self._wall_before = float(state["wall_total_s"])
+        self.eval_s = float(state["eval_s"])
+        self.save_s = float(state["save_s"])
+        self.stopped_because = state["stopped_because"]
+        self._resumed = True
 
     def checkpoint(self, trial: int | None = None, iteration: int | None = None) -> None:
         """Evaluate the current policy and append the result to the learning curve.
@@ -188,6 +230,7 @@ class SuiteCallback(BaseCallback):
         stats = self.evaluate()
         self.eval_s += time.perf_counter() - start
         self.log.add_checkpoint(stats, self.num_timesteps, self.elapsed(), trial, iteration)
+        self._resume_due = self.num_timesteps > 0
         if self.label is not None:
             print(
                 f"  [{self.label}] step {self.num_timesteps}, episodes {self.log.n_episodes}, "

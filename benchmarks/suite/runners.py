@@ -3,6 +3,9 @@
 Each runner trains (or, for the weak baseline, only flies) and returns a :class:`RunOutcome`; ``run_one`` adds
 the machine, versions and settings, writes ``<out>/runs/<run_id>.json`` and returns the same dict. A failing
 run is recorded with ``status="error"`` and its traceback instead of stopping the sweep.
+
+SAC and PPO runs save a resume state after every checkpoint (:mod:`benchmarks.suite.resume`) and, unless
+``spec.resume`` is off, go on from it when they are started again with the same settings.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from benchmarks.suite.evaluation import (
 )
 from benchmarks.suite.progress import SuiteCallback, TrainingLog
 from benchmarks.suite.records import RUN_SCHEMA, git_revision, machine_info, package_versions, write_json
+from benchmarks.suite.resume import PartClock, ResumeState, clear_state, clocks, load_state, save_state
 
 
 @dataclass
@@ -44,6 +48,7 @@ class RunOutcome:
     :param settings: the effective constructor settings of the learner.
     :param model_path: the saved model, relative to the output folder, or ``None``.
     :param stopped_because: ``"budget"``, ``"success"`` or ``"max_wall_s"``.
+    :param parts: the parts of an SB3 run (one, or more when it was resumed); empty for the other runners.
     """
 
     log: TrainingLog
@@ -54,6 +59,7 @@ class RunOutcome:
     settings: dict[str, Any] = field(default_factory=dict)
     model_path: str | None = None
     stopped_because: str = "budget"
+    parts: list[dict[str, Any]] = field(default_factory=list)
 
 
 def flight_steps(spec: RunSpec) -> int:
@@ -86,8 +92,13 @@ def effective_settings(model: Any, given: dict[str, Any]) -> dict[str, Any]:
     return settings
 
 
-def _partial_writer(spec: RunSpec, settings: dict[str, Any]) -> Callable[[SuiteCallback], None]:
-    """Write the run so far with ``status="partial"`` (the last checkpoint stands in for the final one)."""
+def _partial_writer(
+    spec: RunSpec, settings: dict[str, Any], clock: PartClock | None = None
+) -> Callable[[SuiteCallback], None]:
+    """Write the run so far with ``status="partial"`` (the last checkpoint stands in for the final one).
+
+    :param clock: the parts of an SB3 run, recorded with it.
+    """
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
     def write(callback: SuiteCallback) -> None:
@@ -97,7 +108,7 @@ def _partial_writer(spec: RunSpec, settings: dict[str, Any]) -> Callable[[SuiteC
             tuple(last["lengths"]),
             tuple(n < flight_steps(spec) for n in last["lengths"]),
         )
-        outcome = _outcome(callback, final, int(last["env_steps"]), settings, None)
+        outcome = _outcome(callback, final, int(last["env_steps"]), settings, None, clock)
         outcome.stopped_because = "partial"
         record = build_record(spec, outcome, None, started)
         record["status"] = "partial"
@@ -155,8 +166,11 @@ def _heli_vec_env(spec: RunSpec, n_envs: int) -> Any | None:
     return VecMonitor(env)
 
 
-def build_train_env(spec: RunSpec) -> tuple[Any, Any | None]:
-    """The SB3 training VecEnv (``Monitor``-wrapped), and its ``VecNormalize`` layer if it has one."""
+def build_train_env(spec: RunSpec, norm_file: Path | None = None) -> tuple[Any, Any | None]:
+    """The SB3 training VecEnv (``Monitor``-wrapped), and its ``VecNormalize`` layer if it has one.
+
+    :param norm_file: saved ``VecNormalize`` statistics to start from (a resumed run); they keep updating.
+    """
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -166,6 +180,10 @@ def build_train_env(spec: RunSpec) -> tuple[Any, Any | None]:
         env = make_vec_env(lambda: make_env(spec.mdp, spec.env_kwargs), n_envs=algo.n_envs, seed=spec.seed)
     if not algo.normalize:
         return env, None
+    if norm_file is not None:
+        norm = VecNormalize.load(str(norm_file), env)
+        norm.training = True
+        return norm, norm
     gamma = float({**algo.kwargs, **spec.extra_kwargs}.get("gamma", 0.99))
     norm = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=gamma)
     return norm, norm
@@ -179,16 +197,46 @@ def sb3_kwargs(spec: RunSpec) -> dict[str, Any]:
     return kwargs
 
 
-def run_sb3(spec: RunSpec) -> RunOutcome:
-    """Train SB3 SAC or PPO for ``budget_steps``, evaluating every ``eval_every`` steps."""
+def _sb3_model(spec: RunSpec, env: Any, kwargs: dict[str, Any], state: ResumeState | None) -> Any:
+    """A new SAC/PPO model, or the one saved in ``state`` (with SAC's replay buffer) on ``env``."""
     from stable_baselines3 import PPO, SAC
 
-    cls = {"sac": SAC, "ppo": PPO}[spec.algo_spec.family]
-    env, norm = build_train_env(spec)
+    cls: Any = {"sac": SAC, "ppo": PPO}[spec.algo_spec.family]
+    if state is None:
+        return cls("MlpPolicy", env, seed=spec.seed, device="cpu", verbose=0, **kwargs)
+    model = cls.load(state.model_file, env=env, device="cpu")
+    if state.buffer_file.exists():
+        model.load_replay_buffer(state.buffer_file)
+    model.set_random_seed(spec.seed)
+    return model
+
+
+def _resume_saver(
+    spec: RunSpec, kwargs: dict[str, Any], model: Any, norm: Any, clock: PartClock
+) -> Callable[[SuiteCallback], None]:
+    """Save the run's resume state (model, replay buffer, normaliser statistics, callback, parts)."""
+
+    def save(callback: SuiteCallback) -> None:
+        state = callback.state_dict()
+        parts = clock.parts(model.num_timesteps, *clocks(state))
+        save_state(spec, kwargs, model, norm, state, parts)
+
+    return save
+
+
+def run_sb3(spec: RunSpec) -> RunOutcome:
+    """Train SB3 SAC or PPO for ``budget_steps``, evaluating every ``eval_every`` steps.
+
+    After each checkpoint the run's resume state is saved; a run started again with the same settings goes
+    on from it (unless ``spec.resume`` is off), and the state is removed when the run completes.
+    """
     kwargs = sb3_kwargs(spec)
-    model = cls("MlpPolicy", env, seed=spec.seed, device="cpu", verbose=0, **kwargs)
+    state = load_state(spec, kwargs) if spec.resume else None
+    env, norm = build_train_env(spec, state.norm_file if state is not None else None)
+    model = _sb3_model(spec, env, kwargs, state)
     normalizer = norm.normalize_obs if norm is not None else None
     predict = sb3_predict_fn(model, normalizer)
+    clock = PartClock.after(state)
     callback = SuiteCallback(
         _evaluator(spec, predict, spec.curve_episodes),
         success_steps=flight_steps(spec),
@@ -196,25 +244,33 @@ def run_sb3(spec: RunSpec) -> RunOutcome:
         stop_on_success=spec.stop_on_success,
         max_wall_s=spec.max_wall_s,
         label=spec.run_id,
-        on_checkpoint=_partial_writer(spec, kwargs),
+        on_checkpoint=_partial_writer(spec, kwargs, clock),
+        save_resume=_resume_saver(spec, kwargs, model, norm, clock),
     )
+    if state is not None:
+        callback.load_state_dict(state.callback)
     final, model_path = _learn_evaluate_save(spec, model, callback, predict, norm)
     env.close()
+    clear_state(spec)
     settings = effective_settings(model, kwargs)
     settings.update(
         n_envs=spec.algo_spec.n_envs, normalize=spec.algo_spec.normalize, vec_env=type(env.unwrapped).__name__
     )
-    return _outcome(callback, final, model.num_timesteps, settings, model_path)
+    return _outcome(callback, final, model.num_timesteps, settings, model_path, clock)
 
 
 def _learn_evaluate_save(
     spec: RunSpec, model: Any, callback: SuiteCallback, predict: Any, norm: Any = None
 ) -> tuple[FlightStats, str | None]:
-    """Learn for the budget, evaluate the final policy, save it (and ``norm``'s statistics) if asked.
+    """Learn for the rest of the budget, evaluate the final policy, save it (and ``norm``'s statistics) if
+    asked.
+
+    A model that has already trained (a resumed run) goes on counting its steps, up to ``spec.budget_steps``.
 
     :return: the final evaluation, and the saved model's path relative to ``spec.out_dir`` (None: not saved).
     """
-    model.learn(total_timesteps=spec.budget_steps, callback=callback)
+    done = int(model.num_timesteps)
+    model.learn(total_timesteps=spec.budget_steps - done, callback=callback, reset_num_timesteps=done == 0)
     final = _evaluator(spec, predict, spec.eval_episodes)()
     if not spec.save_model:
         return final, None
@@ -232,16 +288,19 @@ def _outcome(
     env_steps: int,
     settings: dict[str, Any],
     model_path: str | None,
+    clock: PartClock | None = None,
 ) -> RunOutcome:
+    train_s, total_s = callback.elapsed(), callback.wall_total()
     return RunOutcome(
         log=callback.log,
         final=final,
         env_steps=int(env_steps),
-        train_wall_s=callback.elapsed(),
-        wall_total_s=callback.wall_total(),
+        train_wall_s=train_s,
+        wall_total_s=total_s,
         settings=settings,
         model_path=model_path,
         stopped_because=callback.stopped_because or "budget",
+        parts=clock.parts(env_steps, train_s, total_s) if clock is not None else [],
     )
 
 
@@ -345,6 +404,8 @@ def build_record(
         training_episodes=outcome.log.episodes,
         model_path=outcome.model_path,
     )
+    if outcome.parts:
+        record["parts"] = outcome.parts
     return record
 
 
