@@ -8,12 +8,16 @@ are checked.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import io
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -21,6 +25,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks import heli_suite  # noqa: E402
+from benchmarks.suite import runners  # noqa: E402
 from benchmarks.suite.config import ALGOS, EVAL_SEED_OFFSET, eval_seeds  # noqa: E402
 from benchmarks.suite.report import NOT_RUN, PUBLISHED_TABLE2, render_results  # noqa: E402
 from benchmarks.suite.summary import build_summary, data_efficiency_ratio  # noqa: E402
@@ -298,3 +303,220 @@ def test_render_results_without_runs_says_not_run() -> None:
     for published in PUBLISHED_TABLE2:
         assert published in text
     assert text.count(NOT_RUN) >= len(ALGOS)
+
+
+# --- resumable SAC/PPO runs ---------------------------------------------------------------------
+SAC_ID = "sac-default_mdp0_seed0"
+PPO_ID = "ppo-tuned_mdp0_seed0"
+#: SAC learning from step 50 for 500 steps, a checkpoint every 100 steps, one 200-step flight per checkpoint.
+SAC_RESUME_ARGS = (
+    "--algos",
+    "sac-default",
+    "--budget",
+    "sac=500",
+    "--eval-every",
+    "sac=100",
+    "--algo-kwargs",
+    'sac-default={"learning_starts": 50}',
+    "--curve-episodes",
+    "1",
+    "--no-summary",
+)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised by the tests' hooks in place of a Ctrl-C or a killed session."""
+
+
+def _interrupt_after_partial_write(monkeypatch: pytest.MonkeyPatch, n: int) -> None:
+    """The ``n``-th partial record of the run is written, then the run is interrupted."""
+    real = runners._partial_writer
+
+    def writer(*args: Any, **kwargs: Any) -> Any:
+        write = real(*args, **kwargs)
+        calls = [0]
+
+        def interrupted(callback: Any) -> None:
+            write(callback)
+            calls[0] += 1
+            if calls[0] == n:
+                raise Interrupted
+
+        return interrupted
+
+    monkeypatch.setattr(runners, "_partial_writer", writer)
+
+
+def _interrupt_after_resume_save(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The run is interrupted right after it saved its first resume state."""
+    real = runners.save_state
+
+    def save(*args: Any, **kwargs: Any) -> Path:
+        real(*args, **kwargs)
+        raise Interrupted
+
+    monkeypatch.setattr(runners, "save_state", save)
+
+
+def _spy(
+    monkeypatch: pytest.MonkeyPatch, name: str, seen: list[Any], pick: Callable[[Any, Any], Any]
+) -> None:
+    """Wrap ``runners.<name>`` so that ``pick(args, result)`` is appended to ``seen`` at every call."""
+    real = getattr(runners, name)
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        result = real(*args, **kwargs)
+        seen.append(pick(args, result))
+        return result
+
+    monkeypatch.setattr(runners, name, spy)
+
+
+def _state(out: Path, run_id: str) -> dict[str, Any]:
+    return json.loads((out / "resume" / run_id / "state.json").read_text())
+
+
+def _checkpoint_steps(record: dict[str, Any]) -> list[int]:
+    return [int(p["env_steps"]) for p in record["curve"] if not p.get("final")]
+
+
+@pytest.fixture(scope="module")
+def sac_resumed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """A SAC run interrupted at its third checkpoint (step 200, resume state saved at step 100), resumed."""
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    out = tmp_path_factory.mktemp("sac_resume")
+    with pytest.MonkeyPatch.context() as mp:
+        _interrupt_after_partial_write(mp, 3)
+        with pytest.raises(Interrupted):
+            _run(out, *SAC_RESUME_ARGS)
+    state = _state(out, SAC_ID)
+    interrupted = _record(out, SAC_ID)
+    buffer = load_from_pkl(out / "resume" / SAC_ID / state["folder"] / "replay_buffer.pkl")
+    models: list[Any] = []
+    printed = io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
+        _spy(mp, "_learn_evaluate_save", models, lambda args, result: args[1])
+        rc = _run(out, *SAC_RESUME_ARGS)
+    return {
+        "out": out,
+        "rc": rc,
+        "state": state,
+        "interrupted": interrupted,
+        "buffer": buffer,
+        "model": models[0],
+        "printed": printed.getvalue(),
+        "record": _record(out, SAC_ID),
+    }
+
+
+def test_interrupted_sac_run_resumes_without_counting_a_step_twice(sac_resumed: dict[str, Any]) -> None:
+    assert sac_resumed["state"]["num_timesteps"] == 100
+    assert sac_resumed["interrupted"]["status"] == "partial"
+    assert _checkpoint_steps(sac_resumed["interrupted"]) == [0, 100, 200]
+    assert f"resume {SAC_ID} from step 100" in sac_resumed["printed"]
+    record = sac_resumed["record"]
+    assert sac_resumed["rc"] == 0
+    _check_record(record)
+    assert _checkpoint_steps(record) == [0, 100, 200, 300, 400, 500]  # each once, strictly increasing
+    assert record["curve"][-1]["final"] and record["curve"][-1]["env_steps"] == 500
+    assert record["total"]["env_steps"] == 500 and sac_resumed["model"].num_timesteps == 500
+    episode_steps = [e["env_steps"] for e in record["training_episodes"]]
+    assert episode_steps == sorted(episode_steps) and episode_steps[-1] <= 500
+    parts = record["parts"]
+    assert [(p["env_steps_from"], p["env_steps_to"]) for p in parts] == [(0, 100), (100, 500)]
+    assert record["total"]["wall_s"] == pytest.approx(sum(p["train_wall_s"] for p in parts))
+    assert record["total"]["wall_total_s"] == pytest.approx(sum(p["wall_total_s"] for p in parts))
+    assert not (sac_resumed["out"] / "resume").exists()  # removed when the run completed
+
+
+def test_resumed_sac_keeps_its_replay_buffer(sac_resumed: dict[str, Any]) -> None:
+    saved, buffer = sac_resumed["buffer"], sac_resumed["model"].replay_buffer
+    assert saved.size() == 100
+    assert buffer.size() == 500  # the 100 transitions before the interruption + the 400 after
+    np.testing.assert_array_equal(buffer.observations[:100], saved.observations[:100])
+    np.testing.assert_array_equal(buffer.actions[:100], saved.actions[:100])
+
+
+def test_resumed_ppo_tuned_restores_vecnormalize_statistics(tmp_path: Path) -> None:
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    args = (
+        "--algos",
+        "ppo-tuned",
+        "--budget",
+        "ppo=512",
+        "--eval-every",
+        "ppo=128",
+        "--algo-kwargs",
+        'ppo-tuned={"n_steps": 16}',
+        "--curve-episodes",
+        "1",
+        "--eval-episodes",
+        "1",
+        "--no-summary",
+    )
+    with pytest.MonkeyPatch.context() as mp:
+        _interrupt_after_resume_save(mp)
+        with pytest.raises(Interrupted):
+            _run(tmp_path, *args)
+    state = _state(tmp_path, PPO_ID)
+    assert state["num_timesteps"] == 128
+    saved = load_from_pkl(tmp_path / "resume" / PPO_ID / state["folder"] / "vecnormalize.pkl")
+    norms: list[Any] = []
+
+    def pick(args: Any, result: Any) -> Any:  # the VecNormalize layer, and its statistics as loaded
+        return result[1], result[1].obs_rms.copy(), result[1].ret_rms.copy()
+
+    with pytest.MonkeyPatch.context() as mp:
+        _spy(mp, "build_train_env", norms, pick)
+        rc = _run(tmp_path, *args)
+    record = _record(tmp_path, PPO_ID)
+    assert rc == 0, record.get("error")
+    norm, loaded, loaded_ret = norms[0]
+    assert saved.obs_rms.count > 1
+    np.testing.assert_array_equal(loaded.mean, saved.obs_rms.mean)
+    np.testing.assert_array_equal(loaded.var, saved.obs_rms.var)
+    assert loaded.count == saved.obs_rms.count
+    assert loaded_ret.count == saved.ret_rms.count and loaded_ret.var == pytest.approx(saved.ret_rms.var)
+    assert norm.training and norm.obs_rms.count > saved.obs_rms.count  # it went on learning the statistics
+    assert _checkpoint_steps(record) == [0, 128, 256, 384, 512]
+    assert record["total"]["env_steps"] == 512 and len(record["parts"]) == 2
+
+
+def test_resume_state_with_other_settings_or_no_resume_is_not_used(tmp_path: Path) -> None:
+    args = [*SAC_RESUME_ARGS]
+    args[args.index("sac=500")] = "sac=300"
+    args[args.index('sac-default={"learning_starts": 50}')] = 'sac-default={"learning_starts": 1000}'  # cheap
+    with pytest.MonkeyPatch.context() as mp:
+        _interrupt_after_resume_save(mp)
+        with pytest.raises(Interrupted):
+            _run(tmp_path, *args)
+    assert _state(tmp_path, SAC_ID)["num_timesteps"] == 100
+    other = [*args]
+    other[other.index("sac=100")] = "sac=150"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert _run(tmp_path, *other) == 0
+    assert "has other settings (eval_every)" in printed.getvalue()
+    record = _record(tmp_path, SAC_ID)
+    assert _checkpoint_steps(record) == [0, 150, 300] and len(record["parts"]) == 1
+    with pytest.MonkeyPatch.context() as mp:
+        _interrupt_after_resume_save(mp)
+        with pytest.raises(Interrupted):
+            _run(tmp_path, *args)
+    assert _run(tmp_path, *args, "--no-resume") == 0
+    record = _record(tmp_path, SAC_ID)
+    assert _checkpoint_steps(record) == [0, 100, 200, 300] and record["parts"][0]["env_steps_from"] == 0
+
+
+def test_skip_existing_skips_only_complete_records(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for run_id, status in (("sac-default", "ok"), ("sac-tuned", "partial"), ("ppo-default", "error")):
+        (runs / f"{run_id}_mdp0_seed0.json").write_text(json.dumps({"status": status}))
+    algos = ["sac-default", "sac-tuned", "ppo-default"]
+    argv = ["run", "--out", str(tmp_path), "--algos", *algos, "--skip-existing"]
+    args = heli_suite.build_parser().parse_args(argv)
+    assert [s.algo for s in heli_suite.build_specs(args)] == ["sac-tuned", "ppo-default"]
+    assert all(s.resume for s in heli_suite.build_specs(args))
