@@ -37,7 +37,9 @@ class RBFController(Controller):
     expectation that ``gp_moments`` computes and that the tests compare with Monte Carlo.
 
     Initialisation (``settings_cp.m``, ``pilco_math.md`` §3(iii), §7): pseudo-inputs drawn from
-    ``N(init_mean, init_cov)``, pseudo-targets ``0.1 · N(0, 1)``, lengthscales 1.
+    ``N(init_mean, init_cov)``, pseudo-targets ``0.1 · N(0, 1)``, lengthscales 1. Given ``init_inputs``, the
+    pseudo-inputs are those points instead (nothing is drawn for them; PILCO's ``rbf_centres="data"`` puts
+    them at visited states), and ``init_lengthscales`` replaces the lengthscales 1.
 
     :param state_dim: D (the policy input; with angles, the trig-augmented size).
     :param action_dim: U.
@@ -45,6 +47,10 @@ class RBFController(Controller):
         helicopter alternative.
     :param init_mean: ``(D,)`` mean of the initial pseudo-inputs (default 0).
     :param init_cov: ``(D, D)`` covariance of the initial pseudo-inputs (default I).
+    :param init_inputs: ``(n_basis, D)`` finite pseudo-inputs to start from, or None (default): drawn from
+        ``N(init_mean, init_cov)``.
+    :param init_lengthscales: ``(D,)`` positive, finite lengthscales, the same for every action (``(U, D)``
+        ``log_lengthscales`` = their log), or None (default): 1.
     :param generator: optional ``torch.Generator`` for a seeded initialisation.
 
     Parameters (float64): ``pseudo_inputs (n_basis, D)``, ``pseudo_targets (n_basis, U)``,
@@ -59,6 +65,8 @@ class RBFController(Controller):
         n_basis: int = 10,
         init_mean: Any = None,
         init_cov: Any = None,
+        init_inputs: Any = None,
+        init_lengthscales: Any = None,
         generator: torch.Generator | None = None,
     ) -> None:
         super().__init__(state_dim, action_dim)
@@ -86,12 +94,35 @@ class RBFController(Controller):
         if bool((evals < -1e-10 * evals.abs().max().clamp_min(1e-300)).any()):
             raise ValueError("init_cov must be positive semi-definite")
         root = evecs * evals.clamp_min(0.0).sqrt()
-        draws = torch.randn(self.n_basis, state_dim, dtype=DTYPE, generator=generator)
-        self.pseudo_inputs = nn.Parameter(mean + draws @ root.T)
+        self._init_inputs = self._checked("init_inputs", init_inputs, (self.n_basis, state_dim))
+        self._init_lengthscales = self._checked("init_lengthscales", init_lengthscales, (state_dim,))
+        if self._init_lengthscales is not None and not bool((self._init_lengthscales > 0).all()):
+            raise ValueError("init_lengthscales must be > 0")
+        if self._init_inputs is None:
+            draws = torch.randn(self.n_basis, state_dim, dtype=DTYPE, generator=generator)
+            self.pseudo_inputs = nn.Parameter(mean + draws @ root.T)
+        else:
+            self.pseudo_inputs = nn.Parameter(self._init_inputs.clone())
         self.pseudo_targets = nn.Parameter(
             0.1 * torch.randn(self.n_basis, action_dim, dtype=DTYPE, generator=generator)
         )
-        self.log_lengthscales = nn.Parameter(torch.zeros(action_dim, state_dim, dtype=DTYPE))
+        if self._init_lengthscales is None:
+            log_lengthscales = torch.zeros(action_dim, state_dim, dtype=DTYPE)
+        else:
+            log_lengthscales = self._init_lengthscales.log().expand(action_dim, state_dim).clone()
+        self.log_lengthscales = nn.Parameter(log_lengthscales)
+
+    @staticmethod
+    def _checked(name: str, value: Any, shape: tuple[int, ...]) -> torch.Tensor | None:
+        """``value`` as a float64 copy of ``shape``, or None for None; a ``ValueError`` naming ``name``."""
+        if value is None:
+            return None
+        tensor = torch.as_tensor(value, dtype=DTYPE).clone()
+        if tuple(tensor.shape) != shape:
+            raise ValueError(f"{name} must have shape {shape}, got {tuple(tensor.shape)}")
+        if not bool(torch.isfinite(tensor).all()):
+            raise ValueError(f"{name} must be finite (no NaN or inf)")
+        return tensor
 
     @property
     def lengthscales(self) -> torch.Tensor:
@@ -145,10 +176,15 @@ class RBFController(Controller):
 
     def init_kwargs(self) -> dict[str, Any]:
         """Constructor arguments (plain Python values); see :meth:`Controller.init_kwargs`."""
-        return {
+        kwargs: dict[str, Any] = {
             "state_dim": self.state_dim,
             "action_dim": self.action_dim,
             "n_basis": self.n_basis,
             "init_mean": self._init_mean.tolist(),
             "init_cov": self._init_cov.tolist(),
         }
+        if self._init_inputs is not None:
+            kwargs["init_inputs"] = self._init_inputs.tolist()
+        if self._init_lengthscales is not None:
+            kwargs["init_lengthscales"] = self._init_lengthscales.tolist()
+        return kwargs

@@ -4,15 +4,19 @@
   (``data_obs``, ``data_actions``, ``data_next_obs``, ``data_rewards``) and the model-fit bookkeeping
   ``_gp_n_train``, ``_gp_kind``, ``_gp_targets``, ``_reward_n_train`` and ``_reward_targets``.
 * Zips written before ``gradient_checkpointing`` was named so hold the attribute ``checkpoint``.
+* Zips written before the setting ``rbf_centres`` existed do not hold it; their code drew the RBF centres
+  from the start distribution, ``rbf_centres="start"``.
 
-:func:`upgrade_saved_state` turns both into the current attributes in place, so an old model loads,
-predicts and keeps learning. :func:`resolve_gradient_checkpointing` accepts the old argument
+:func:`upgrade_saved_state` turns the first two into the current attributes in place, and
+:func:`default_added_settings` gives the third its old value, so an old model loads, predicts and keeps
+learning as it did. :func:`resolve_gradient_checkpointing` accepts the old argument
 ``checkpoint=`` of the constructor and of :meth:`PILCO.predict_trajectory` with a ``DeprecationWarning``.
 """
 
 from __future__ import annotations
 
 import warnings
+from collections.abc import Collection
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -22,11 +26,13 @@ from sb3_pilco.models.data import TransitionDataset
 if TYPE_CHECKING:
     from sb3_pilco.pilco.pilco import PILCO
 
-__all__ = ["resolve_gradient_checkpointing", "upgrade_saved_state"]
+__all__ = ["default_added_settings", "resolve_gradient_checkpointing", "upgrade_saved_state"]
 
 _LEGACY = ("data_obs", "data_actions", "data_next_obs", "data_rewards")
 #: Old attribute name → current one (a zip's attributes are renamed, their values kept).
 _RENAMED = {"checkpoint": "gradient_checkpointing"}
+#: Settings added after zips were written → the value that does what the code that wrote such a zip did.
+_ADDED = {"rbf_centres": "start"}
 
 
 def resolve_gradient_checkpointing(
@@ -53,6 +59,21 @@ def resolve_gradient_checkpointing(
         stacklevel=3,
     )
     return bool(checkpoint)
+
+
+def default_added_settings(algo: PILCO, saved: Collection[str]) -> None:
+    """Set each setting of :data:`_ADDED` that a loaded zip does not hold to its old behaviour's value.
+
+    A model loads with the constructor's defaults, which for a setting added later may differ from what the
+    code that wrote the zip did (a model saved before its first policy optimisation would initialise its RBF
+    centres differently when it goes on learning).
+
+    :param algo: the loaded model.
+    :param saved: the names of the attributes in the zip's ``data`` part.
+    """
+    for name, value in _ADDED.items():
+        if name not in saved:
+            setattr(algo, name, value)
 
 
 def upgrade_saved_state(algo: PILCO) -> None:

@@ -28,6 +28,7 @@ from stable_baselines3.common.save_util import json_to_data
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_pilco.common.warnings import PILCONumericalError
+from sb3_pilco.pilco._compat import default_added_settings
 from sb3_pilco.pilco.policies import PILCOPolicy
 
 __all__ = ["load"]
@@ -63,8 +64,10 @@ def _open_zip(path: ModelFile) -> zipfile.ZipFile:
     return zipfile.ZipFile(candidate)
 
 
-def check_model_file(path: ModelFile, custom_objects: dict[str, Any] | None = None) -> None:
+def check_model_file(path: ModelFile, custom_objects: dict[str, Any] | None = None) -> dict[str, Any]:
     """Raise a ``ValueError`` naming ``path`` unless its ``data`` part describes a PILCO model.
+
+    :return: the ``data`` part (the saved attributes by name).
 
     :raises TypeError: if ``path`` is neither a path nor an open buffered binary file.
     :raises OSError: if the file cannot be opened (e.g. ``FileNotFoundError``).
@@ -101,6 +104,7 @@ def check_model_file(path: ModelFile, custom_objects: dict[str, Any] | None = No
             f"{what} is not a PILCO model: its policy_class is {found}, not a PILCO policy "
             "(a file of another algorithm, or a damaged one)"
         )
+    return data
 
 
 def load(
@@ -115,17 +119,21 @@ def load(
 ) -> Any:
     """``BaseAlgorithm.load`` (same arguments), after :func:`check_model_file` (``PILCO.load``).
 
-    A truncated, damaged or foreign file raises a ``ValueError`` that names it.
+    A truncated, damaged or foreign file raises a ``ValueError`` that names it. A setting that neither the
+    zip nor ``kwargs`` holds because it was added later gets the value that the code which wrote the zip
+    used (:func:`~sb3_pilco.pilco._compat.default_added_settings`).
 
     :raises ValueError: for a file that is not a complete PILCO model zip, and as SB3 for a mismatching env.
     """
-    check_model_file(path, custom_objects)
+    saved = check_model_file(path, custom_objects)
     if isinstance(path, os.PathLike) and not isinstance(path, Path):
         path = Path(os.fspath(path))  # SB3 opens str and pathlib.Path only
     sb3_load = BaseAlgorithm.load.__func__  # type: ignore[attr-defined]
     try:
-        return sb3_load(cls, path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        model = sb3_load(cls, path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
     except PILCONumericalError:
         raise
     except _DAMAGED_MEMBER as e:
         raise ValueError(f"the PILCO model zip is damaged: {type(e).__name__}: {e}") from e
+    default_added_settings(model, saved.keys() | kwargs.keys())  # a keyword of load() is set as given
+    return model

@@ -35,6 +35,7 @@ _CHOICES = {
     "data_selection": ("first", "nlpd"),
     "cost_transform": ("pessimistic", "optimistic"),
     "policy_opt_precondition": (True, False),
+    "rbf_centres": ("data", "start"),
 }
 
 

@@ -111,6 +111,15 @@ class PILCO(BaseAlgorithm):
         a mixture of at most this many Gaussians clustered from the observed starts (``J = Σ_k w_k J_k``,
         K rollouts batched), or ``"auto"``: 8 when the starts are wide (as for ``Pendulum-v1``), else 1
         (:mod:`sb3_pilco.pilco.start_state`).
+    :param rbf_centres: where the RBF controller's centres (pseudo-inputs) start, set before the first policy
+        optimisation. ``"data"`` (default): at ``n_basis`` of the visited states (the random initial data),
+        spread over them by a farthest-point selection, with lengthscales equal to the spread of the policy
+        input over those states
+        (:meth:`~sb3_pilco.pilco.policies.PILCOPolicy.reset_controller_from_states`). ``"start"``: drawn from
+        the estimated start distribution ``N(μ0, Σ0)`` with lengthscales 1, as pilco-matlab's
+        ``settings_cp.m``; with a nearly fixed start (a swing-up) these centres collapse onto one point and
+        the policy can hardly act differently in different parts of the state space. Ignored by the linear
+        controller.
     :param angle_indices: observation entries that are angles (sin/cos-augmented); ``None`` reads them from
         the env's ``observation_layout`` when it has one.
     :param n_threads: threads of the fused moment-matching kernel while learning, torch itself on one
@@ -169,6 +178,7 @@ class PILCO(BaseAlgorithm):
         snr_threshold: float = 500.0,
         start_var_floor: float = 1e-4,
         start_components: int | str = 1,
+        rbf_centres: str = "data",
         angle_indices: tuple[int, ...] | list[int] | None = None,
         n_threads: int | str | None = "auto",
         log_figures: bool = True,
@@ -226,6 +236,7 @@ class PILCO(BaseAlgorithm):
         self.snr_threshold = float(snr_threshold)
         self.start_var_floor = float(start_var_floor)
         self.start_components = check_start_components(start_components)
+        self.rbf_centres = rbf_centres
         resolve_threads(n_threads)  # a bad value fails here, not at learn()
         self.n_threads = n_threads
         self.log_figures = bool(log_figures)
@@ -454,20 +465,42 @@ class PILCO(BaseAlgorithm):
         """Optimise the policy on ``J`` over ``horizon`` steps, keep its prediction and log it.
 
         The start distribution warns (once) about widely varying starts as soon as two were seen. Before the
-        first optimisation the RBF centres are drawn from ``N(μ0, Σ0)`` (``settings_hc.m``); the linear
-        controller keeps its ``W ~ 0.01 N(0, 1)``, ``b = 0``.
+        first optimisation the RBF controller is initialised (:meth:`_initialise_policy`).
         """
         warn = not self._start_checked and self.start_states.shape[0] >= 2
         start = self.start_distribution(warn=warn)
         self._start_checked = self._start_checked or warn
         if not self._policy_initialised:
-            if self.policy.controller_name == "rbf":
-                self.policy.reset_controller(start.mean, start.cov)
+            self._initialise_policy(start)
             self._policy_initialised = True
         optimisation = planning.optimise_policy(self, horizon, start)
         self.last_prediction = optimisation.prediction
         pilco_logging.record_policy_optimisation(self.logger, optimisation, horizon)
         return optimisation.result
+
+    def _initialise_policy(self, start: StartDistribution) -> None:
+        """Reset the RBF controller by ``rbf_centres``; the linear one keeps ``W ~ 0.01 N(0, 1)``, ``b = 0``.
+
+        ``"data"``: centres at visited states (:meth:`visited_states`); ``"start"``: drawn from
+        ``N(μ0, Σ0)`` of ``start`` (``settings_cp.m``, ``settings_hc.m``).
+        """
+        if self.policy.controller_name != "rbf":
+            return
+        if self.rbf_centres == "data":
+            self.policy.reset_controller_from_states(self.visited_states())
+        else:
+            self.policy.reset_controller(start.mean, start.cov)
+
+    def visited_states(self) -> np.ndarray:
+        """``(N + E, D)``: the data set's N observations, then the last next observation of its E episodes.
+
+        Every state the stored transitions visit, once per transition (a state stored twice, e.g. by two
+        episodes, appears twice).
+        """
+        data = self.dataset
+        ids = data.episode_ids
+        last = np.flatnonzero(np.append(ids[1:] != ids[:-1], True)) if len(ids) else np.zeros(0, dtype=int)
+        return np.concatenate((data.observations, data.next_observations[last]), axis=0)
 
     def _run_trials(self, callback: BaseCallback, phase: PhaseTimes) -> bool:
         """Fly the policy; re-fly while shorter than ``ΔN_l`` (at most ``max_reruns`` times). False: stop.

@@ -29,6 +29,7 @@ from stable_baselines3.common.policies import BasePolicy
 
 from sb3_pilco.common.numerics import DTYPE
 from sb3_pilco.controllers import LinearController, RBFController, SquashedController
+from sb3_pilco.controllers.centres import farthest_point_subset
 from sb3_pilco.moment_matching.trig import trig_augment, trig_moments
 from sb3_pilco.moment_matching.types import GaussianMoments
 from sb3_pilco.pilco._validation import check_observation
@@ -61,8 +62,10 @@ class PILCOPolicy(BasePolicy):
     :param controller_kwargs: passed to the controller constructor: for ``"linear"`` ``init_std`` (default
         0.01, i.e. ``W ~ 0.01·N(0, 1)``, ``b = 0``, as pmediano/helicopterRL); for ``"rbf"`` ``n_basis``
         (default 100, as pmediano/helicopterRL's commented-out RBF), ``init_mean`` ``(D',)`` and ``init_cov``
-        ``(D', D')`` (centres are drawn from ``N(init_mean, init_cov)``; PILCO resets them from the estimated
-        start distribution before the first policy optimisation).
+        ``(D', D')`` (centres are drawn from ``N(init_mean, init_cov)``; before the first policy optimisation
+        PILCO resets them, by its setting ``rbf_centres``, at visited states
+        (:meth:`reset_controller_from_states`) or from the estimated start distribution
+        (:meth:`reset_controller`)).
     :param angle_indices: state indices that are angles; the policy input is then the non-angle entries
         followed by ``[sin θ_1, cos θ_1, ...]`` (``D' = D + len(angle_indices)``), as in ``base/propagate.m``.
     :param trapezoid: ``True`` for the trapezoid squash gSat, ``False`` for the plain sine gSin.
@@ -146,6 +149,45 @@ class PILCOPolicy(BasePolicy):
                 cov = 0.5 * (cov + cov.T) + 1e-8 * torch.eye(self.input_dim, dtype=DTYPE)
             kwargs["init_mean"] = mean
             kwargs["init_cov"] = cov
+        self.controller = self._make_controller(kwargs)
+
+    def reset_controller_from_states(self, states: np.ndarray | torch.Tensor) -> None:
+        """Re-draw the controller's initial parameters with the RBF centres at visited states.
+
+        For the RBF controller (PILCO's ``rbf_centres="data"``):
+
+        1. the policy inputs of ``states`` (:meth:`policy_input`, trig-augmented) are measured in units of
+           their :meth:`input_spread` ``s`` ``(D',)``;
+        2. the centres are the ``n_basis`` of them that
+           :func:`~sb3_pilco.controllers.centres.farthest_point_subset` picks (no random draw): spread over
+           the visited region, where a random subset of a random-action flight would mostly repeat the start;
+        3. with fewer distinct inputs than ``n_basis``, the remaining centres are chosen ones (drawn
+           uniformly) plus ``0.1·s·N(0, I)``;
+        4. the lengthscales are ``s`` for every action, so a basis function spans about one std of the
+           visited inputs (the floor of :meth:`input_spread`, 1e-3 of the largest, keeps them positive);
+        5. the pseudo-targets are ``0.1·N(0, 1)`` as for :meth:`reset_controller`.
+
+        Random draws (steps 3 and 5) use the controller's ``generator`` (``controller_kwargs``), else torch's
+        global generator, which PILCO seeds. The linear controller is re-drawn with its usual ``init_std``.
+
+        :param states: ``(N, D)`` visited states (N ≥ 1), in the env's units.
+        :raises ValueError: for states of the wrong shape or non-finite ones.
+        """
+        kwargs = dict(self.controller_kwargs)
+        if self.controller_name == "rbf":
+            states_t = torch.as_tensor(states, dtype=DTYPE)
+            spread = self.input_spread(states_t)  # checks the shape and finiteness
+            inputs = self.policy_input(states_t)
+            n_basis = int(kwargs.get("n_basis", 100))
+            chosen = inputs[farthest_point_subset(inputs / spread, n_basis)]
+            if chosen.shape[0] < n_basis:
+                generator = kwargs.get("generator")
+                n_fill = n_basis - chosen.shape[0]
+                pick = torch.randint(chosen.shape[0], (n_fill,), generator=generator)
+                noise = torch.randn(n_fill, self.input_dim, dtype=DTYPE, generator=generator)
+                chosen = torch.cat((chosen, chosen[pick] + 0.1 * spread * noise))
+            kwargs["init_inputs"] = chosen
+            kwargs["init_lengthscales"] = spread
         self.controller = self._make_controller(kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

@@ -58,7 +58,8 @@ class StartDistribution:
     """``N(mean, cov)`` of the first observation; ``mean (D,)``, ``cov (D, D)``, float64.
 
     ``components``: the mixture that planning uses instead, when there is one (None: plan from
-    ``N(mean, cov)``). ``mean`` and ``cov`` stay the single Gaussian's (the RBF centres are drawn from it).
+    ``N(mean, cov)``). ``mean`` and ``cov`` stay the single Gaussian's (with ``rbf_centres="start"`` the RBF
+    centres are drawn from it).
     """
 
     mean: np.ndarray

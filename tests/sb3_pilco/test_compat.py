@@ -42,6 +42,7 @@ def test_an_old_zip_loads_with_its_whole_data_set(old_data: dict) -> None:
     assert model.flight_log == []  # old runs kept no flight log
     assert old_data["checkpoint"] is False  # the old name of gradient_checkpointing
     assert "checkpoint" not in model.__dict__ and model.gradient_checkpointing is False
+    assert "rbf_centres" not in old_data and model.rbf_centres == "start"  # the centres of the code of then
     # the GP is rebuilt on the data it was trained on, and the policy predicts
     assert model.dynamics is not None
     assert model.dynamics.num_data == int(old_data["_gp_n_train"])

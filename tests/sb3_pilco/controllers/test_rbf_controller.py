@@ -73,3 +73,53 @@ def test_rejects_bad_init():
         RBFController(2, 1, init_mean=[0.0])
     with pytest.raises(ValueError, match="positive semi-definite"):
         RBFController(2, 1, init_cov=[[1.0, 0.0], [0.0, -1.0]])
+
+
+def test_given_inputs_and_lengthscales_are_used_and_the_targets_drawn_as_before():
+    inputs = torch.tensor([[0.0, 1.0], [2.0, -1.0], [0.5, 0.5]], dtype=F64)
+    lengthscales = torch.tensor([0.5, 3.0], dtype=F64)
+    ctrl = RBFController(
+        2,
+        2,
+        n_basis=3,
+        init_inputs=inputs,
+        init_lengthscales=lengthscales,
+        generator=torch.Generator().manual_seed(4),
+    )
+    torch.testing.assert_close(ctrl.pseudo_inputs.detach(), inputs, rtol=0, atol=0)
+    torch.testing.assert_close(ctrl.lengthscales.detach(), lengthscales.expand(2, 2), rtol=1e-15, atol=0)
+    # the targets are the draw after the centres' draw of the default path: only those are not drawn
+    gen = torch.Generator().manual_seed(4)
+    expected = 0.1 * torch.randn(3, 2, dtype=F64, generator=gen)
+    torch.testing.assert_close(ctrl.pseudo_targets.detach(), expected, rtol=0, atol=0)
+    inputs[0, 0] = 9.0  # a copy, not a view of the caller's tensor
+    assert ctrl.pseudo_inputs[0, 0].item() == 0.0
+    clone = RBFController(**ctrl.init_kwargs())
+    torch.testing.assert_close(clone.pseudo_inputs, ctrl.pseudo_inputs, rtol=0, atol=0)
+    torch.testing.assert_close(clone.log_lengthscales, ctrl.log_lengthscales, rtol=0, atol=0)
+
+
+def test_without_given_inputs_the_draws_are_unchanged():
+    a = RBFController(3, 1, n_basis=4, generator=torch.Generator().manual_seed(6))
+    gen = torch.Generator().manual_seed(6)
+    inputs = torch.randn(4, 3, dtype=F64, generator=gen)  # mean 0, cov I
+    targets = 0.1 * torch.randn(4, 1, dtype=F64, generator=gen)
+    torch.testing.assert_close(a.pseudo_inputs.detach(), inputs, rtol=0, atol=0)
+    torch.testing.assert_close(a.pseudo_targets.detach(), targets, rtol=0, atol=0)
+    assert bool((a.log_lengthscales == 0).all())
+    assert "init_inputs" not in a.init_kwargs() and "init_lengthscales" not in a.init_kwargs()
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(init_inputs=torch.zeros(2, 2)), r"init_inputs must have shape \(3, 2\)"),
+        (dict(init_inputs=[[0.0, 0.0], [1.0, float("nan")], [0.0, 1.0]]), "init_inputs must be finite"),
+        (dict(init_lengthscales=[1.0]), r"init_lengthscales must have shape \(2,\)"),
+        (dict(init_lengthscales=[1.0, float("inf")]), "init_lengthscales must be finite"),
+        (dict(init_lengthscales=[1.0, 0.0]), "init_lengthscales must be > 0"),
+    ],
+)
+def test_rejects_bad_given_inputs_and_lengthscales(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RBFController(2, 1, n_basis=3, **kwargs)
