@@ -17,9 +17,14 @@ pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCO
 
 @pytest.fixture(scope="module", params=["reward_model", "saturating"])
 def fitted(request) -> PILCO:
-    """A tiny model after two iterations (fitted GPs, a learned policy), in each cost mode."""
+    """A tiny model after two iterations (fitted GPs, a learned policy), in each cost mode.
+
+    Its search is the plain one (the parameters' own units, the whole budget), which the tests below compare
+    with ``minimise_lbfgs`` and switch to the preconditioned search or the stall rule themselves.
+    """
     cost = None if request.param == "reward_model" else "saturating"
-    kwargs = tiny_pilco() if cost is None else tiny_pilco(cost=cost)
+    plain = {"policy_opt_precondition": False, "policy_opt_stall": None}
+    kwargs = tiny_pilco(**plain) if cost is None else tiny_pilco(cost=cost, **plain)
     model = PILCO("LinearPolicy", pendulum(), **kwargs)
     model.learn(total_timesteps=70)
     assert model.dynamics is not None and model.n_policy_optimisations >= 1
@@ -117,7 +122,7 @@ def test_optimise_policy_is_the_plain_optimisation_of_the_rollout(fitted):
     finally:
         fitted.policy.set_training_mode(False)
         fitted.policy.load_state_dict(saved)
-    assert not fitted.policy_opt_precondition  # the default
+    assert not fitted.policy_opt_precondition  # the fixture's plain search
     assert result.values == plain.values  # exactly
 
 
