@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import torch
@@ -23,7 +25,7 @@ def fitted(request) -> PILCO:
     with ``minimise_lbfgs`` and switch to the preconditioned search or the stall rule themselves.
     """
     cost = None if request.param == "reward_model" else "saturating"
-    plain = {"policy_opt_precondition": False, "policy_opt_stall": None}
+    plain: dict[str, Any] = {"policy_opt_precondition": False, "policy_opt_stall": None}
     kwargs = tiny_pilco(**plain) if cost is None else tiny_pilco(cost=cost, **plain)
     model = PILCO("LinearPolicy", pendulum(), **kwargs)
     model.learn(total_timesteps=70)
