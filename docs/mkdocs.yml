@@ -10,6 +10,7 @@ nav:
   - Environment: envs/heli_competition.md
   - PILCO user guide: modules/pilco.md
   - Results: results.md
+  - Other tasks (cart-pole, classic control): other_envs.md
   - Gridworld: gridworld.md
   - Developer contracts: dev/contracts.md
   - Architecture (developer): dev/architecture.md
