@@ -17,8 +17,10 @@ Pendulum-v1 has no ``spec.reward_threshold``; its runs are judged solved at the 
 average before and after, the CPU steal, the package versions, the settings, and the example's summary:
 trials, experience, wall time, the evaluation returns, the length, return and termination of every trial and
 each trial's evaluation, plus PILCO's ``flight_log``. The file is rewritten after every finished run; a run
-whose record is complete and was made at the same commit with the same settings is skipped, so a sweep
-resumes where it stopped. Run one process per core and nothing beside it (``DEVELOPERS.md``).
+whose record is complete, with the same settings, and was made by the same code (the code key of
+``benchmarks.suite.records.code_key``: ``sb3_pilco/``, ``heli_gym/``, this file and the examples it calls,
+:data:`CODE_FILES`) is skipped, so a sweep resumes where it stopped. Run one process per core and nothing
+beside it (``DEVELOPERS.md``).
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.records import (  # noqa: E402
     clean_revision,
+    code_key,
     cpu_times,
+    is_current,
     machine_info,
     package_versions,
     steal_fraction,
@@ -48,6 +52,14 @@ CARTPOLE = "cartpole_swingup"
 DEFAULT_ENVS = (CARTPOLE, "Pendulum-v1", "MountainCarContinuous-v0")
 #: issue 21's evaluation target for a task whose spec has no ``reward_threshold``
 TARGET_RETURNS = {"Pendulum-v1": -300.0}
+#: This benchmark's own code, keyed beside ``sb3_pilco/`` and ``heli_gym/`` (``records.code_key``): the
+#: script, the examples whose ``learn`` it calls, and their envs.
+CODE_FILES = (
+    "benchmarks/classic_control.py",
+    "examples/cartpole_swingup.py",
+    "examples/classic_control.py",
+    "examples/envs",
+)
 
 
 def example_for(task: str, seed: int, args: argparse.Namespace) -> tuple[Any, Callable[[Any], Any]]:
@@ -103,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     revision = clean_revision(parser, args.allow_dirty)
+    code = code_key(extra=CODE_FILES)
     doc: dict[str, Any] = (
         json.loads(args.out.read_text()) if args.out.exists() else {"schema": SCHEMA, "runs": {}}
     )
@@ -111,14 +124,8 @@ def main(argv: list[str] | None = None) -> int:
             key = run_key(task, seed)
             example_args, learn = example_for(task, seed, args)
             settings = example_args.settings()
-            old = doc["runs"].get(key)
-            if (
-                old
-                and old["status"] == "complete"
-                and old["commit"] == revision["commit"]
-                and old["settings"] == settings
-            ):
-                print(f"skip {key}: complete at this commit", flush=True)
+            if is_current(doc["runs"].get(key), code, {"settings": settings}):
+                print(f"skip {key}: complete with this code", flush=True)
                 continue
             print(f"run {key}", flush=True)
             machine, versions = machine_info(), package_versions()
@@ -126,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             doc["runs"][key] = {
                 "commit": revision["commit"],
                 "dirty": revision["dirty"],
+                "code": code,
                 "machine": machine,
                 "versions": versions,
                 "task": task,

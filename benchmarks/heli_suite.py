@@ -24,9 +24,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.backends import BACKENDS, run_many  # noqa: E402
 from benchmarks.suite.config import ALGOS, ALL_MDPS, RunSpec, resolve_per_algo  # noqa: E402
-from benchmarks.suite.records import load_runs, read_json, write_json  # noqa: E402
+from benchmarks.suite.records import code_key, is_current, load_runs, read_json, write_json  # noqa: E402
+from benchmarks.suite.runners import CODE_FILES  # noqa: E402
 
 DEFAULT_OUT = Path("benchmarks/results")
+#: ``RunSpec`` fields that ``--skip-existing`` does not compare: where the records go, and how (not what)
+#: a run continues.
+SKIP_FREE_FIELDS = ("out_dir", "resume")
 
 
 # --- argument helpers ---------------------------------------------------------------------------
@@ -108,17 +112,31 @@ def build_specs(args: argparse.Namespace) -> list[RunSpec]:
                     )
                 )
     if args.skip_existing:
-        specs = [s for s in specs if not is_complete(Path(args.out), s.run_id)]
+        key = code_key(extra=CODE_FILES)
+        specs = [s for s in specs if not is_complete(Path(args.out), s, key)]
     return specs
 
 
-def is_complete(out: Path, run_id: str) -> bool:
-    """Whether ``out`` holds the run's final record (status ``ok``; a ``partial`` or ``error`` one is not)."""
-    path = out / "runs" / f"{run_id}.json"
+def _compared(spec: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in spec.items() if k not in SKIP_FREE_FIELDS}
+
+
+def is_complete(out: Path, spec: RunSpec, key: dict[str, Any]) -> bool:
+    """Whether ``out`` holds the run's current final record: status ``ok`` (a ``partial`` or ``error`` one is
+    not), the same spec but for :data:`SKIP_FREE_FIELDS`, and the same code (``records.is_current``).
+
+    :param key: ``records.code_key(extra=CODE_FILES)`` of the checkout.
+    """
+    path = out / "runs" / f"{spec.run_id}.json"
     try:
-        return bool(read_json(path).get("status") == "ok")
+        record = read_json(path)
     except (OSError, ValueError):
         return False
+    if not isinstance(record, dict) or not isinstance(record.get("spec"), dict):
+        return False
+    compared = {**record, "spec": _compared(record["spec"])}
+    wanted = _compared(json.loads(json.dumps(spec.to_dict())))  # as the record holds it (lists, not tuples)
+    return is_current(compared, key, {"spec": wanted})
 
 
 def print_record(record: dict[str, Any]) -> None:
@@ -283,7 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--workers", type=int, default=1)
     run.add_argument("--backend", choices=BACKENDS, default="process")
     run.add_argument(
-        "--skip-existing", action="store_true", help="skip runs whose complete record (status ok) exists"
+        "--skip-existing",
+        action="store_true",
+        help="skip runs whose record is complete (status ok), with the same spec, made by the same code",
     )
     run.add_argument(
         "--no-resume",

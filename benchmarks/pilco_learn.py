@@ -10,8 +10,9 @@ commit, the machine, the load average, the settings, every flight (``PILCO.fligh
     python benchmarks/pilco_learn.py --mdps 0 --set cost='"saturating"' --label known-cost --out ...
 
 The file is rewritten after every finished run, so a sweep can be stopped and resumed: a run whose record in
-``--out`` is complete and was made by the same commit with the same settings is skipped. Run one process
-per core and nothing else beside it (``DEVELOPERS.md``: CPU discipline).
+``--out`` is complete, with the same settings, and was made by the same code (the code key of
+``benchmarks.suite.records.code_key``: ``sb3_pilco/``, ``heli_gym/`` and this file) is skipped. Run one
+process per core and nothing else beside it (``DEVELOPERS.md``: CPU discipline).
 """
 
 from __future__ import annotations
@@ -34,18 +35,27 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.records import (  # noqa: E402
     clean_revision,
+    code_key,
     cpu_times,
+    is_current,
     machine_info,
     package_versions,
     steal_fraction,
 )
+from heli_gym import FULL_FLIGHT_STEPS  # noqa: E402
 from heli_gym.tasks.mdps import sample_wind_params  # noqa: E402  (importing heli_gym registers the env)
 from sb3_pilco import PILCO  # noqa: E402
 from sb3_pilco.common.numerics import resolve_threads  # noqa: E402
-from sb3_pilco.pilco.callbacks import CheckpointEveryTrial  # noqa: E402
+from sb3_pilco.pilco.callbacks import (  # noqa: E402
+    CheckpointEveryTrial,
+    StopTrainingOnFlightLength,
+    is_full_flight,
+)
 
 SCHEMA = "pilco_learn/run/v1"
-FULL_FLIGHT = 6000
+FULL_FLIGHT = FULL_FLIGHT_STEPS
+#: This benchmark's own code, keyed beside ``sb3_pilco/`` and ``heli_gym/`` (``records.code_key``).
+CODE_FILES = ("benchmarks/pilco_learn.py",)
 CONTROL_PERIOD_S = 0.1  # HeliCompetition-v0: 10 Hz control (spec/heli_competition.md §4.3)
 
 
@@ -70,22 +80,21 @@ def sampled_tasks(count: int, seed: int = 2009) -> list[Task]:
     return [Task(f"sampled{k}", wind_params=tuple(sample_wind_params(rng, "2009"))) for k in range(count)]
 
 
-class FlightStopper(BaseCallback):
-    """Stop ``extra`` trials after the first full flight, or after ``max_flights`` trials; time flights."""
+class FlightStopper(StopTrainingOnFlightLength):
+    """:class:`~sb3_pilco.StopTrainingOnFlightLength` at a full flight, going on for ``extra`` more trials;
+    or stop after ``max_flights`` trials without one. Times the end of every trial."""
 
     def __init__(self, max_flights: int, extra: int) -> None:
-        super().__init__()
+        super().__init__(FULL_FLIGHT)
         self.max_flights, self.extra = max_flights, extra
         self.first_full: int | None = None
         self.flight_end_s: list[float] = []
         self.start = time.perf_counter()
 
-    def _on_step(self) -> bool:
-        if self.locals.get("phase") != "trial" or not bool(self.locals["dones"][0]):
-            return True
+    def _on_trial_end(self, length: int) -> bool:
         self.flight_end_s.append(time.perf_counter() - self.start)
         trials = len(self.flight_end_s)
-        if self.first_full is None and int(self.locals["episode_length"]) >= FULL_FLIGHT:
+        if self.first_full is None and not super()._on_trial_end(length):  # the base class stops: full
             self.first_full = trials
         if self.first_full is not None:
             return trials < self.first_full + self.extra
@@ -110,8 +119,10 @@ def summarise(flights: list[dict[str, float]], flight_end_s: list[float], first_
             k: float(sum(f[k] for f in upto)) for k in ("model_fit_s", "policy_opt_s", "flight_s")
         },
         "return": flights[i]["return"],
-        "best_return_then_5_more": max(f["return"] for f in after if f["length"] >= FULL_FLIGHT),
-        "full_flights_after": [f["length"] >= FULL_FLIGHT for f in flights[first_full:]],
+        "best_return_then_5_more": max(
+            f["return"] for f in after if is_full_flight(f["length"], FULL_FLIGHT)
+        ),
+        "full_flights_after": [is_full_flight(f["length"], FULL_FLIGHT) for f in flights[first_full:]],
     }
     return out
 
@@ -170,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     revision = clean_revision(parser, args.allow_dirty)
+    code = code_key(extra=CODE_FILES)
     overrides = {}
     for item in args.set:
         key, _, value = item.partition("=")
@@ -187,19 +199,14 @@ def main(argv: list[str] | None = None) -> int:
     for task in tasks:
         for seed in args.seeds:
             key = run_key(task, seed, args.label)
-            old = doc["runs"].get(key)
-            if (
-                old
-                and old["status"] == "complete"
-                and old["commit"] == revision["commit"]
-                and old["settings"] == settings
-            ):
-                print(f"skip {key}: complete at this commit", flush=True)
+            if is_current(doc["runs"].get(key), code, {"settings": settings}):
+                print(f"skip {key}: complete with this code", flush=True)
                 continue
             print(f"run {key}", flush=True)
             record = {
                 "commit": revision["commit"],
                 "dirty": revision["dirty"],
+                "code": code,
                 "machine": machine_info(),
                 "versions": package_versions(),
                 "task": dataclasses.asdict(task),

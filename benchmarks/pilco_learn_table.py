@@ -19,6 +19,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from heli_gym import FULL_FLIGHT_STEPS
+
 
 def load_runs(paths: Iterable[Path], label: str | None = None) -> list[dict[str, Any]]:
     """Complete run records of the files, keyed by name (``label/task/seed``), optionally one label only."""
@@ -45,7 +47,7 @@ def _fmt(value: float | None, digits: int = 0) -> str:
 def run_rows(runs: Sequence[dict[str, Any]]) -> list[str]:
     """One Markdown row per run."""
     head = (
-        "| run | commit | load (before, after) | flights to 6000 steps | optimisations "
+        f"| run | commit | load (before, after) | flights to {FULL_FLIGHT_STEPS} steps | optimisations "
         "| experience before (s) | wall to it (s) | GP fits / policy opt. / flights (s) "
         "| return of that flight | best return, ≤ 5 more | lengths of the flights |"
     )
@@ -86,7 +88,7 @@ def target_lines(runs: Sequence[dict[str, Any]], max_flights: int) -> list[str]:
         )
 
     return [
-        f"- runs: {len(runs)}; first 6000-step flight within {max_flights} flights: "
+        f"- runs: {len(runs)}; first {FULL_FLIGHT_STEPS}-step flight within {max_flights} flights: "
         f"{len(within)}/{len(runs)}; "
         f"within the runs' own limit: {len(flown)}/{len(runs)}",
         f"- flights to it (runs that flew it): median {median('flights_to')}",

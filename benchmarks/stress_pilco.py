@@ -35,7 +35,8 @@ best), ``finite``, ``not_worse`` (``J_end <= J_start``; when the first evaluatio
 ``J_end``), the evaluations, restarts and failed evaluations of the optimiser, the fit's logged figures
 (SNR, noise added), ``unwarned`` (numerical repairs counted in a run without any ``PILCONumericalWarning``),
 the warnings, the wall times, the threads, the load average and the CPU steal. The file is rewritten after
-every run with a summary; a run already recorded at the same commit with the same spec and settings is
+every run with a summary; a run already recorded with the same spec and settings by the same code (the code
+key of ``benchmarks.suite.records.code_key``: ``sb3_pilco/``, ``heli_gym/`` and :data:`CODE_FILES`) is
 skipped (with ``--retry-failed``, not if it failed), so the sweep can be run in parts. Run it alone or one
 process per core (``DEVELOPERS.md``: CPU discipline).
 """
@@ -62,7 +63,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.pilco_learn import Task, sampled_tasks  # noqa: E402
 from benchmarks.suite.records import (  # noqa: E402
     clean_revision,
+    code_key,
     cpu_times,
+    is_current,
     machine_info,
     package_versions,
     steal_fraction,
@@ -78,6 +81,9 @@ N_MDPS, N_SAMPLED = 10, 10
 FLIGHT_CUT = 100  # transitions kept per controlled flight (PILCO's default ΔN_u, the first ones)
 RANDOM_PART = 100  # random transitions before the flights of "mixed" (the default n_initial_transitions)
 WIDE_EXTRA_STARTS = 20
+#: This benchmark's own code, keyed beside ``sb3_pilco/`` and ``heli_gym/`` (``records.code_key``): the
+#: script and ``pilco_learn.py``, whose tasks it draws.
+CODE_FILES = ("benchmarks/stress_pilco.py", "benchmarks/pilco_learn.py")
 TINY_NOISE_FLOOR = 1e-12
 BASE_SETTINGS: dict[str, Any] = {"n_threads": 1}
 
@@ -407,6 +413,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     revision = clean_revision(parser, args.allow_dirty)
+    code = code_key(extra=CODE_FILES)
     overrides = {}
     for item in args.set:
         key, _, value = item.partition("=")
@@ -425,20 +432,19 @@ def main(argv: list[str] | None = None) -> int:
     for spec in plan:
         spec = spec.capped(args.max_n, args.max_h)
         settings = run_settings(spec, overrides)
-        old = doc["runs"].get(spec.key)
-        if (
-            old
-            and old["commit"] == revision["commit"]
-            and old["spec"] == dataclasses.asdict(spec)
-            and old["settings"] == settings
-            and (old["completed"] or not args.retry_failed)
+        if is_current(
+            doc["runs"].get(spec.key),
+            code,
+            {"spec": dataclasses.asdict(spec), "settings": settings},
+            complete=lambda old: bool(old["completed"]) or not args.retry_failed,
         ):
-            print(f"skip {spec.key}: recorded at this commit", flush=True)
+            print(f"skip {spec.key}: recorded with this code", flush=True)
             continue
         print(f"run {spec.key}: {spec}", flush=True)
         record = {
             "commit": revision["commit"],
             "dirty": revision["dirty"],
+            "code": code,
             "machine": machine_info(),
             "versions": package_versions(),
             "spec": dataclasses.asdict(spec),

@@ -30,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
+import heli_gym  # registers HeliCompetition-v0
 from sb3_pilco import PILCO, StopTrainingOnFlightLength
 
 try:  # run as a script, or imported with examples/ on sys.path (examples/demo.py)
@@ -38,7 +38,7 @@ try:  # run as a script, or imported with examples/ on sys.path (examples/demo.p
 except ModuleNotFoundError:  # imported as part of the ``examples`` package
     from examples._args import parse_dataclass_args
 
-FULL_FLIGHT = 6000
+FULL_FLIGHT = heli_gym.FULL_FLIGHT_STEPS
 CONTROL_PERIOD_S = 0.1
 
 
@@ -210,7 +210,9 @@ def main(args: Args | None = None) -> dict[str, Any]:
         write_gif(frames, out / "flight.gif", args.gif_size)
         summary.update(gif=str(out / "flight.gif"), gif_flight_steps=flown, gif_flight_return=demo_return)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    status = "first full 6000-step flight" if solved else f"no full flight within {max_trials} trials"
+    status = (
+        f"first full {FULL_FLIGHT}-step flight" if solved else f"no full flight within {max_trials} trials"
+    )
     print(
         f"MDP {args.mdp}: {status} after {summary['trials']} trials, "
         f"{summary['experience_s']:.1f} s of real experience ({summary['env_steps']} steps), "

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import gymnasium as gym
 
-import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
+import heli_gym  # registers HeliCompetition-v0
 from heli_gym.baselines import weak_baseline
 
 try:  # run as a script, or imported with examples/ on sys.path (examples/demo.py)
@@ -50,7 +50,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 def fly(args: Args) -> list[tuple[float, int, bool]]:
     """Fly the episodes; return ``(return, steps, crashed)`` for each."""
-    max_steps = 100 if args.smoke_test else 6000
+    max_steps = 100 if args.smoke_test else heli_gym.FULL_FLIGHT_STEPS
     env = gym.make(
         "HeliCompetition-v0",
         mdp=args.mdp,

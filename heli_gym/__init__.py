@@ -1,8 +1,8 @@
 """``heli_gym``: the RL-Competition 2009/2013/2014 helicopter hovering simulator as a Gymnasium env.
 
 Importing the package registers ``HeliCompetition-v0`` (entry point
-``heli_gym.envs.heli_competition:HeliCompetitionEnv``, ``max_episode_steps=6000``); the import is light (no
-numba compilation, no pygame). Two ways to make the env::
+``heli_gym.envs.heli_competition:HeliCompetitionEnv``, ``max_episode_steps=FULL_FLIGHT_STEPS``, i.e. 6000);
+the import is light (no numba compilation, no pygame). Two ways to make the env::
 
     import gymnasium as gym
     import heli_gym  # noqa: F401  (or: gym.register_envs(heli_gym))
@@ -24,6 +24,7 @@ from typing import Any
 from gymnasium.envs.registration import register, registry
 
 __all__ = [
+    "FULL_FLIGHT_STEPS",
     "OBSERVATION_LAYOUT",
     "HeliCompetitionEnv",
     "HeliParams",
@@ -34,12 +35,16 @@ __all__ = [
 ]
 
 ENV_ID = "HeliCompetition-v0"
+#: The competition's episode length N_MAX: 6000 control steps, 10 simulated minutes, a "full flight"
+#: (spec/heli_competition.md §4.1: "Episode length `N_MAX = 6000` control steps"). The env's ``max_steps``
+#: default, the registration's ``max_episode_steps`` and the benchmarks' full flight all use it.
+FULL_FLIGHT_STEPS = 6000
 
 if ENV_ID not in registry:
     register(
         id=ENV_ID,
         entry_point="heli_gym.envs.heli_competition:HeliCompetitionEnv",
-        max_episode_steps=6000,
+        max_episode_steps=FULL_FLIGHT_STEPS,
     )
 
 _LAZY = {

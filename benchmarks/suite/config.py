@@ -21,10 +21,12 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from heli_gym import FULL_FLIGHT_STEPS
+
 #: Control period of the simulator (s); experience time = env steps × DT (spec heli_competition §4).
 DT_S = 0.1
-#: Length of a full competition episode: a "10-minute flight" (spec heli_competition §5).
-FLIGHT_STEPS = 6000
+#: Length of a full competition episode: a "10-minute flight" (spec heli_competition §4.1, §5).
+FLIGHT_STEPS = FULL_FLIGHT_STEPS
 #: The ten 2009 training MDPs (spec heli_competition §7.1).
 ALL_MDPS = tuple(range(10))
 #: Offset of the evaluation seeds, far from any training seed (training uses ``seed`` .. ``seed + n_envs``).

@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.suite.config import ALGOS, DT_S  # noqa: E402
+from benchmarks.suite.config import ALGOS, DT_S, FLIGHT_STEPS  # noqa: E402
 
 #: A fixed colour per algorithm so every figure reads the same.
 COLORS = {
@@ -67,7 +67,7 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 def _flight_panel(ax: Any, record: dict[str, Any]) -> None:
-    limit_s = record.get("flight_steps", 6000) * DT_S
+    limit_s = record.get("flight_steps", FLIGHT_STEPS) * DT_S
     curve = record["curve"]
     x = np.array([p["experience_s"] for p in curve])
     y = np.array([p["flight_time_mean_s"] for p in curve])

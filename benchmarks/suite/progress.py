@@ -19,6 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from benchmarks.suite.config import DT_S
 from benchmarks.suite.evaluation import FlightStats
+from sb3_pilco.pilco.callbacks import is_full_flight
 
 #: Store every training episode up to this many; beyond it only "record" flights (a new longest) are kept.
 MAX_STORED_EPISODES = 1_000
@@ -74,7 +75,7 @@ class TrainingLog:
         self.longest = max(self.longest, int(length))
         if len(self.episodes) < MAX_STORED_EPISODES or is_record:
             self.episodes.append(record)
-        if self.first_success is None and length >= success_steps:
+        if self.first_success is None and is_full_flight(length, success_steps):
             self.first_success = record
 
     def add_checkpoint(
@@ -105,7 +106,7 @@ class SuiteCallback(BaseCallback):
     """Watches training episodes, evaluates every ``eval_every`` env steps, stops on success or timeout.
 
     :param evaluate: evaluates the current policy: ``() -> FlightStats`` (fresh envs, eval seeds).
-    :param success_steps: length of a full flight (6000).
+    :param success_steps: length of a full flight (``config.FLIGHT_STEPS``, 6000).
     :param eval_every: env steps between checkpoints; ``0`` evaluates once per policy update instead
         (PILCO: one checkpoint per trial, taken at the start of the next trial).
     :param monitors: ``Monitor`` wrappers to poll; ``None`` reads the ``"episode"`` entries of ``infos``.

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import importlib
 import json
 import os
 import platform
 import subprocess
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +18,10 @@ RUN_SCHEMA = "heli_suite/run/v1"
 SUMMARY_SCHEMA = "heli_suite/summary/v1"
 PACKAGES = ("numpy", "torch", "gymnasium", "stable_baselines3", "sb3_pilco", "heli_gym", "matplotlib", "ray")
 REPO_ROOT = Path(__file__).resolve().parents[2]
+#: The code every benchmark's results depend on; a benchmark adds its own files (``code_key(extra=...)``).
+CODE_PATHS = ("sb3_pilco", "heli_gym")
+#: ``status`` values of a finished record (``pilco_learn``/``classic_control``: complete; ``heli_suite``: ok).
+COMPLETE_STATUSES = ("complete", "ok")
 
 
 def _cpu_model() -> str:
@@ -101,6 +108,131 @@ def clean_revision(parser: argparse.ArgumentParser, allow_dirty: bool) -> dict[s
     if revision["dirty"] and not allow_dirty:
         parser.error("the work tree has uncommitted changes: commit first (records must name a clean commit)")
     return revision
+
+
+def _git(root: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True).stdout
+
+
+@functools.lru_cache(maxsize=256)
+def _trees(root: Path, rev: str, paths: tuple[str, ...]) -> dict[str, str | None] | None:
+    """``{path: object hash at rev}`` (``None`` for a path that ``rev`` lacks); ``None``: no such ``rev``.
+
+    Cached: a commit's trees never change (``HEAD`` is resolved to its commit before the call).
+    """
+    try:
+        listing = _git(root, "ls-tree", "-z", "--full-tree", rev, "--", *paths)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    found = {}
+    for entry in listing.split("\0"):
+        if entry:
+            meta, _, name = entry.partition("\t")
+            found[name] = meta.split()[2]
+    return {path: found.get(path) for path in paths}
+
+
+def code_key(
+    paths: Sequence[str] = CODE_PATHS,
+    extra: Sequence[str] = (),
+    *,
+    rev: str = "HEAD",
+    root: Path | None = None,
+) -> dict[str, Any]:
+    """The code a record depends on: the git object hash of each path at ``rev``, and one hash of them all.
+
+    A directory's hash is its git tree hash (``git rev-parse REV:path``), a file's its blob hash, so the key
+    changes with any change under those paths and with nothing else: a commit that touches only docs, tests or
+    results leaves it as it was, a change to the maths changes it. Records store it (``"code"``) beside the
+    commit; :func:`is_current` compares it.
+
+    :param paths: the packages (default :data:`CODE_PATHS`: ``sb3_pilco/`` and ``heli_gym/``).
+    :param extra: the benchmark's own files or folders (its script, the modules it imports).
+    :param rev: the commit to read (``HEAD``: the checkout, whose work tree is also checked for changes).
+    :param root: the repository (default: this checkout).
+    :returns: ``{"trees": {path: hash or None}, "hash": combined hash, "dirty": bool}``. ``dirty`` is true
+        when the work tree has changes under those paths (untracked files included, as in
+        :func:`git_revision`): the trees then do not describe the code that runs, and no record is current
+        against such a key (the clean-tree rule: run with ``--allow-dirty`` only for smokes). For another
+        ``rev``, ``dirty`` is false. Outside git, or for an unknown ``rev``, ``hash`` and ``dirty`` are
+        ``None``.
+    """
+    root = REPO_ROOT if root is None else Path(root)
+    names = tuple(dict.fromkeys(str(p).rstrip("/") for p in (*paths, *extra)))
+    try:
+        commit = _git(root, "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}").strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = ""
+    trees = _trees(root, commit, names) if commit else None
+    if trees is None:
+        return {"trees": {}, "hash": None, "dirty": None}
+    combined = hashlib.sha256(json.dumps(sorted(trees.items())).encode()).hexdigest()[:20]
+    dirty = False
+    if rev == "HEAD":
+        try:
+            dirty = bool(_git(root, "status", "--porcelain", "--", *names).strip())
+        except (OSError, subprocess.CalledProcessError):
+            dirty = True
+    return {"trees": trees, "hash": combined, "dirty": dirty}
+
+
+def _record_revision(record: Mapping[str, Any]) -> tuple[str | None, bool | None]:
+    """A record's commit and dirty flag: top-level (``pilco_learn`` and others) or under ``git`` (suite)."""
+    git = record.get("git")
+    source = git if isinstance(git, Mapping) else record
+    return source.get("commit"), source.get("dirty")
+
+
+def record_code_hash(
+    record: Mapping[str, Any], key: Mapping[str, Any], root: Path | None = None
+) -> str | None:
+    """The combined code hash of the code that made ``record``, over the paths of ``key``; ``None``: unknown.
+
+    A record that stores a code key over the same paths gives its own hash (``None`` if its keyed paths
+    were dirty). An older record without one (or keyed on other paths) is keyed from its commit, when that
+    commit is in the repository and the record's tree was clean.
+    """
+    paths = list(key.get("trees") or ())
+    stored = record.get("code")
+    if isinstance(stored, Mapping) and set(stored.get("trees") or ()) == set(paths):
+        return None if stored.get("dirty") is not False else stored.get("hash")
+    commit, dirty = _record_revision(record)
+    if not commit or dirty is not False:
+        return None
+    hash_: str | None = code_key(paths, rev=commit, root=root)["hash"]
+    return hash_
+
+
+def _status_complete(record: Mapping[str, Any]) -> bool:
+    return record.get("status") in COMPLETE_STATUSES
+
+
+def is_current(
+    record: Mapping[str, Any] | None,
+    key: Mapping[str, Any],
+    same: Mapping[str, Any],
+    *,
+    complete: Callable[[Mapping[str, Any]], bool] = _status_complete,
+    root: Path | None = None,
+) -> bool:
+    """The skip rule of every benchmark: whether ``record`` stands for the run it would be made again.
+
+    It does when it is complete, has the same settings and was made by the same code: the combined hash of
+    :func:`code_key` (:func:`record_code_hash` for a record without one: keyed from its commit). The commit
+    itself need not match, so a docs-only commit forces no rerun. Nothing is current against a key that is
+    dirty or unknown (outside git), nor is a record from a dirty tree.
+
+    :param record: the stored record (``None``: none yet).
+    :param key: :func:`code_key` of the checkout, with the benchmark's ``extra`` paths.
+    :param same: ``{field: value}`` the record must hold exactly (e.g. ``{"settings": settings}``).
+    :param complete: whether the record is finished (default: ``status`` in :data:`COMPLETE_STATUSES`).
+    :param root: the repository the old commits are read from (default: this checkout).
+    """
+    if record is None or key.get("hash") is None or key.get("dirty") is not False:
+        return False
+    if not complete(record) or any(record.get(name) != value for name, value in same.items()):
+        return False
+    return record_code_hash(record, key, root) == key["hash"]
 
 
 def write_json(path: Path, data: Any) -> Path:

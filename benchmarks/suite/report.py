@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from benchmarks.suite.config import ALGOS, DT_S
+from benchmarks.suite.config import ALGOS, DT_S, FLIGHT_STEPS
 
 NOT_RUN = "not run"
 IMAGE_PREFIX = "heli_suite_"
@@ -346,9 +346,10 @@ def render_results(
         + load_text,
         "- Versions: " + ", ".join(f"{k} {v}" for k, v in versions.items() if v) + ".",
         f"- Code: commit `{git.get('commit')}`" + (" with local changes" if git.get("dirty") else "") + ".",
-        "- Protocol: 2009 training MDPs; a *600 s flight* is a training episode of 6000 control steps "
-        "(0.1 s each) without a crash; experience = env steps × 0.1 s; wall time excludes the checkpoint "
-        "evaluations. Evaluation: deterministic policy, fresh env per flight, the run's MDP, seeds "
+        "- Protocol: 2009 training MDPs; a *600 s flight* is a training episode of "
+        f"{FLIGHT_STEPS} control steps (0.1 s each) without a crash; experience = env steps × 0.1 s; "
+        "wall time excludes the checkpoint evaluations. Evaluation: deterministic policy, fresh env per "
+        "flight, the run's MDP, seeds "
         "1,000,000 + 1000·seed + i (disjoint from training seeds); SAC/PPO every K steps, PILCO after every "
         "trial; *best* = best checkpoint, *final* = after training, mean ± std over the flights.",
         "- Settings per algorithm: `benchmarks/suite/config.py` (SB3 defaults; tuned = sb3_contract "
@@ -372,7 +373,8 @@ def render_results(
         "",
         "Published numbers: Mediano (2014), Table 2 (max. return = total reward of the single best "
         "policy in a "
-        "6000-step flight). Ours: the best checkpoint's mean ± std over its evaluation flights, best run; "
+        f"{FLIGHT_STEPS}-step flight). Ours: the best checkpoint's mean ± std over its evaluation flights, "
+        "best run; "
         "training trials = trials up to and including the first 600 s training flight (PILCO: flights of a "
         "learned policy, its random initial episodes not counted; SAC/PPO: training episodes).",
         "",

@@ -32,8 +32,18 @@ from benchmarks.suite.evaluation import (
     weak_baseline_predict,
 )
 from benchmarks.suite.progress import SuiteCallback, TrainingLog
-from benchmarks.suite.records import RUN_SCHEMA, git_revision, machine_info, package_versions, write_json
+from benchmarks.suite.records import (
+    RUN_SCHEMA,
+    code_key,
+    git_revision,
+    machine_info,
+    package_versions,
+    write_json,
+)
 from benchmarks.suite.resume import PartClock, ResumeState, clear_state, clocks, load_state, save_state
+
+#: The suite's own code, keyed beside ``sb3_pilco/`` and ``heli_gym/`` in every record (``records.code_key``).
+CODE_FILES = ("benchmarks/heli_suite.py", "benchmarks/suite")
 
 
 @dataclass
@@ -378,6 +388,7 @@ def build_record(
         "machine": machine_info(),
         "versions": package_versions(),
         "git": git_revision(),
+        "code": code_key(extra=CODE_FILES),
     }
     if outcome is None:
         return record

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
+from heli_gym import FULL_FLIGHT_STEPS
 from heli_gym.dynamics.params import HeliParams
 from heli_gym.dynamics.state import STATE_FIELDS, HeliState, StateLayout, observation_layout
 from heli_gym.dynamics.step import OUT_OBS, OUT_REWARD, OUT_STATE, OUT_TERMS, OUT_WIND
@@ -120,7 +121,7 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
       ``|qw| < cos 15°``. **The source tests E twice and never tests the altitude D** (§4.3 step 3.8; kept,
       ``check_altitude=True`` adds ``|D| > 20``).
     * **Truncation**: ``max_steps`` (6000) steps without a crash. The env sets ``truncated`` itself; the
-      registration's ``max_episode_steps=6000`` agrees with it.
+      registration's ``max_episode_steps`` (both :data:`heli_gym.FULL_FLIGHT_STEPS`) agrees with it.
 
     ## Arguments
 
@@ -208,7 +209,7 @@ class HeliCompetitionEnv(gym.Env[np.ndarray, np.ndarray]):
         noise: bool = True,
         rng: str = "numpy",
         carry_noise: bool = True,
-        max_steps: int = 6000,
+        max_steps: int = FULL_FLIGHT_STEPS,
         clip_obs: bool = True,
         check_altitude: bool = False,
         params: HeliParams | None = None,

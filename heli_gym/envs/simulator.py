@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from heli_gym import FULL_FLIGHT_STEPS
 from heli_gym.dynamics.params import DEFAULT_PARAMS, HeliParams, params_vector
 from heli_gym.dynamics.state import STATE_FIELDS, HeliState, StateLayout, observation_layout
 from heli_gym.dynamics.step import (
@@ -214,7 +215,7 @@ class HeliBatch:
         noise: bool = True,
         rng: str = "numpy",
         carry_noise: bool = True,
-        max_steps: int = 6000,
+        max_steps: int = FULL_FLIGHT_STEPS,
         clip_obs: bool = True,
         check_altitude: bool = False,
         params: HeliParams | None = None,

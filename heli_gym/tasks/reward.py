@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from heli_gym import FULL_FLIGHT_STEPS
 from heli_gym.dynamics.params import DEFAULT_PARAMS, HeliParams
 from heli_gym.dynamics.state import S_POS, S_QUAT, S_RATE, S_VEL
 from heli_gym.dynamics.step import OUT_REWARD, OUT_TERMS
@@ -140,7 +141,7 @@ def reward_from_state(
     terminal: np.ndarray | bool,
     n: np.ndarray | int,
     *,
-    max_steps: int = 6000,
+    max_steps: int = FULL_FLIGHT_STEPS,
     params: HeliParams = DEFAULT_PARAMS,
 ) -> np.ndarray:
     """Reward of §6 for a batch of post-step states, in numpy (equal to :func:`write_rewards` bit for bit).

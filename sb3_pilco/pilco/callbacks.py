@@ -11,7 +11,16 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_pilco.common.files import atomic_save, atomic_write
 
-__all__ = ["CheckpointEveryTrial", "StopTrainingOnFlightLength"]
+__all__ = ["CheckpointEveryTrial", "StopTrainingOnFlightLength", "is_full_flight"]
+
+
+def is_full_flight(length: float, min_length: int) -> bool:
+    """Whether an episode of ``length`` steps is a full flight: it lasted at least ``min_length`` steps.
+
+    The one rule of :class:`StopTrainingOnFlightLength` and of the benchmarks that count full flights (for the
+    helicopter ``min_length`` is ``heli_gym.FULL_FLIGHT_STEPS``, the episode length of the competition).
+    """
+    return length >= min_length
 
 
 class StopTrainingOnFlightLength(BaseCallback):
@@ -19,8 +28,11 @@ class StopTrainingOnFlightLength(BaseCallback):
 
     Random initial episodes never count, only trials (flights of a learned policy). The check runs in
     ``on_step`` on the step that ends the episode, so the whole flight is already recorded; PILCO adds its
-    data
-    and returns. For the helicopter, ``min_length=6000`` stops at the first full 10-minute flight.
+    data and returns. For the helicopter, ``min_length=heli_gym.FULL_FLIGHT_STEPS`` (6000) stops at the first
+    full 10-minute flight (:func:`is_full_flight`).
+
+    A subclass that decides otherwise at the end of a trial (go on for more trials, time them) overrides
+    :meth:`_on_trial_end`, which this class calls once per finished trial with its length.
 
     :param min_length: episode length (env steps) that counts as success.
     :param verbose: 1 prints a line when training is stopped.
@@ -39,8 +51,11 @@ class StopTrainingOnFlightLength(BaseCallback):
         dones = self.locals.get("dones")
         if dones is None or not bool(dones[0]):
             return True
-        length = int(self.locals.get("episode_length", 0))
-        if length >= self.min_length:
+        return self._on_trial_end(int(self.locals.get("episode_length", 0)))
+
+    def _on_trial_end(self, length: int) -> bool:
+        """A trial of ``length`` steps ended: ``False`` stops training (a full flight), ``True`` goes on."""
+        if is_full_flight(length, self.min_length):
             self.success_length = length
             if self.verbose >= 1:
                 print(f"Stopping training: a trial flew {length} >= {self.min_length} steps")

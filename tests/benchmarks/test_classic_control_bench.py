@@ -13,12 +13,14 @@ from pathlib import Path
 import pytest
 
 from benchmarks import classic_control as bench
+from tests.support.records import fake_code_key
 
 pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
 
 RECORD_KEYS = {
     "commit",
     "dirty",
+    "code",
     "machine",
     "versions",
     "task",
@@ -38,6 +40,7 @@ def test_runs_are_recorded_and_skipped_when_resumed(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
 ) -> None:
     monkeypatch.setenv("CI", "1")  # the examples' smoke budgets
+    monkeypatch.setattr(bench, "code_key", fake_code_key("code-1"))
     out = tmp_path / "records.json"
     argv = ["--envs", "cartpole_swingup", "Pendulum-v1", "--seeds", "0", "--out", str(out), "--allow-dirty"]
     assert bench.main(argv) == 0
@@ -69,12 +72,26 @@ def test_runs_are_recorded_and_skipped_when_resumed(
     assert doc["runs"]["cartpole_swingup/seed0"]["settings"]["args"]["gif"] is False
     assert "run cartpole_swingup/seed0" in capsys.readouterr().out
 
-    # resumed at the same commit with the same settings: nothing runs, the file is unchanged
+    assert doc["runs"]["Pendulum-v1/seed0"]["code"]["hash"] == "code-1"
+    assert set(bench.CODE_FILES) <= set(doc["runs"]["Pendulum-v1/seed0"]["code"]["trees"])
+
+    # resumed with the same code and settings: nothing runs, the file is unchanged
     assert bench.main(argv) == 0
     printed = capsys.readouterr().out
-    assert "skip cartpole_swingup/seed0: complete at this commit" in printed
-    assert "skip Pendulum-v1/seed0: complete at this commit" in printed
+    assert "skip cartpole_swingup/seed0: complete with this code" in printed
+    assert "skip Pendulum-v1/seed0: complete with this code" in printed
     assert json.loads(out.read_text()) == doc
+
+    # other code: both run again (stand-in runs; the real ones were checked above)
+    with monkeypatch.context() as patch:
+        patch.setattr(bench, "code_key", fake_code_key("code-2"))
+        part = {k: v for k, v in pendulum.items() if k not in ("commit", "dirty", "code", "settings")}
+        patch.setattr(bench, "run_one", lambda *args: part)
+        assert bench.main(argv) == 0
+        printed = capsys.readouterr().out
+        assert "run cartpole_swingup/seed0" in printed and "run Pendulum-v1/seed0" in printed
+        assert {r["code"]["hash"] for r in json.loads(out.read_text())["runs"].values()} == {"code-2"}
+        out.write_text(json.dumps(doc))  # back to the real records
 
     # other settings are another run: it runs again and replaces the record
     assert (

@@ -29,6 +29,7 @@ from benchmarks.suite import runners  # noqa: E402
 from benchmarks.suite.config import ALGOS, EVAL_SEED_OFFSET, eval_seeds  # noqa: E402
 from benchmarks.suite.report import NOT_RUN, PUBLISHED_TABLE2, render_results  # noqa: E402
 from benchmarks.suite.summary import build_summary, data_efficiency_ratio  # noqa: E402
+from tests.support.records import fake_code_key  # noqa: E402
 
 ENV_KWARGS = '{"max_steps": 200}'
 FLIGHT = 200
@@ -45,6 +46,7 @@ RUN_KEYS = {
     "machine",
     "versions",
     "git",
+    "code",
     "settings",
     "total",
     "first_success",
@@ -510,13 +512,39 @@ def test_resume_state_with_other_settings_or_no_resume_is_not_used(tmp_path: Pat
     assert _checkpoint_steps(record) == [0, 100, 200, 300] and record["parts"][0]["env_steps_from"] == 0
 
 
-def test_skip_existing_skips_only_complete_records(tmp_path: Path) -> None:
+def test_skip_existing_skips_only_complete_current_records(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(heli_suite, "code_key", fake_code_key("code-1"))
+    algos = ["sac-default", "sac-tuned", "ppo-default", "ppo-tuned", "weak", "pilco-linear"]
+    argv = ["run", "--out", str(tmp_path), "--algos", *algos, "--budget", "sac=300"]
+    specs = {s.algo: s for s in heli_suite.build_specs(heli_suite.build_parser().parse_args(argv))}
+    key = fake_code_key("code-1")(extra=runners.CODE_FILES)
     runs = tmp_path / "runs"
     runs.mkdir()
-    for run_id, status in (("sac-default", "ok"), ("sac-tuned", "partial"), ("ppo-default", "error")):
-        (runs / f"{run_id}_mdp0_seed0.json").write_text(json.dumps({"status": status}))
-    algos = ["sac-default", "sac-tuned", "ppo-default"]
-    argv = ["run", "--out", str(tmp_path), "--algos", *algos, "--skip-existing"]
-    args = heli_suite.build_parser().parse_args(argv)
-    assert [s.algo for s in heli_suite.build_specs(args)] == ["sac-tuned", "ppo-default"]
-    assert all(s.resume for s in heli_suite.build_specs(args))
+
+    def write(algo: str, status: str = "ok", code: dict[str, Any] = key, **spec: Any) -> None:
+        record = {"status": status, "spec": {**specs[algo].to_dict(), **spec}, "code": code, "git": {}}
+        (runs / f"{specs[algo].run_id}.json").write_text(json.dumps(record))
+
+    write("sac-default")  # complete and current: skipped
+    write("sac-tuned", status="partial")  # not complete: runs (and resumes)
+    write("ppo-default", status="error")
+    write("ppo-tuned", code={**key, "hash": "code-0"})  # made by other code: runs again
+    write("weak", budget_steps=5)  # other settings: runs again
+    write("pilco-linear", out_dir="/elsewhere", resume=False)  # where it was written does not count
+    args = heli_suite.build_parser().parse_args([*argv, "--skip-existing"])
+    left = heli_suite.build_specs(args)
+    assert [s.algo for s in left] == ["sac-tuned", "ppo-default", "ppo-tuned", "weak"]
+    assert all(s.resume for s in left)
+    # the same records against other code: none is current
+    monkeypatch.setattr(heli_suite, "code_key", fake_code_key("code-2"))
+    assert len(heli_suite.build_specs(args)) == len(algos)
+
+
+def test_records_carry_the_suite_code_key(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setattr(runners, "code_key", fake_code_key("code-1"))
+    spec = heli_suite.build_specs(heli_suite.build_parser().parse_args(["run", "--out", str(tmp_path)]))[0]
+    record = runners.build_record(spec, None, "boom", "now")
+    assert record["code"]["hash"] == "code-1"
+    assert set(record["code"]["trees"]) == {"sb3_pilco", "heli_gym", *runners.CODE_FILES}

@@ -7,7 +7,9 @@ from pathlib import Path
 
 import pytest
 
+import heli_gym
 from benchmarks import pilco_learn, pilco_learn_table
+from tests.support.records import fake_code_key
 
 
 def flight(
@@ -44,6 +46,40 @@ def test_summary_of_a_run_that_flies_at_the_third_trial() -> None:
     assert first["full_flights_after"] == [True, False]
 
 
+def stopper_steps(stopper: pilco_learn.FlightStopper, episodes: list[tuple[str, int]]) -> list[bool]:
+    """Feed ``(phase, length)`` episode ends to the stopper; what its ``_on_step`` answered at each."""
+    answers = []
+    for phase, length in episodes:
+        stopper.locals = {"phase": phase, "dones": [True], "episode_length": length}
+        answers.append(stopper._on_step())
+    return answers
+
+
+def test_the_flight_stopper_is_the_library_s_stop_rule_with_extra_trials() -> None:
+    from sb3_pilco import StopTrainingOnFlightLength
+
+    full = heli_gym.FULL_FLIGHT_STEPS
+    stopper = pilco_learn.FlightStopper(max_flights=10, extra=2)
+    assert isinstance(stopper, StopTrainingOnFlightLength) and stopper.min_length == full == 6000
+    # random episodes are not trials; the first full flight is trial 2, then 2 more trials
+    answers = stopper_steps(
+        stopper, [("random", full), ("trial", 100), ("trial", full), ("trial", 5), ("trial", 9)]
+    )
+    assert answers == [True, True, True, True, False]
+    assert stopper.first_full == 2 and stopper.success_length == full and len(stopper.flight_end_s) == 4
+    # without extra trials it stops at the full flight itself, as StopTrainingOnFlightLength does
+    assert stopper_steps(pilco_learn.FlightStopper(10, 0), [("trial", full - 1), ("trial", full)]) == [
+        True,
+        False,
+    ]
+    # and without a full flight at max_flights
+    never = pilco_learn.FlightStopper(max_flights=2, extra=5)
+    assert (
+        stopper_steps(never, [("trial", full - 1), ("trial", 3)]) == [True, False]
+        and never.first_full is None
+    )
+
+
 def test_summary_without_a_full_flight_gives_the_longest() -> None:
     flights = [
         flight(10, -1.0, timesteps=110, optimisation=1),
@@ -72,8 +108,9 @@ TINY = [
 
 
 def test_a_tiny_run_is_recorded_and_skipped_when_resumed(
-    tmp_path: Path, capsys: pytest.CaptureFixture
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    monkeypatch.setattr(pilco_learn, "code_key", fake_code_key("code-1"))
     out = tmp_path / "runs.json"
     argv = ["--mdps", "0", "--max-flights", "2", "--extra-trials", "0", "--label", "tiny", *TINY]
     assert pilco_learn.main([*argv, "--out", str(out), "--allow-dirty"]) == 0
@@ -82,13 +119,24 @@ def test_a_tiny_run_is_recorded_and_skipped_when_resumed(
     assert record["status"] == "complete" and record["settings"]["overrides"]["horizon"] == 2
     for key in ("commit", "dirty", "machine", "versions", "load_avg_before", "load_avg_after", "flight_log"):
         assert key in record
+    assert record["code"]["hash"] == "code-1" and "benchmarks/pilco_learn.py" in record["code"]["trees"]
     assert len(record["flight_log"]) == record["summary"]["flights"] == 2  # stopped at --max-flights
     assert len(record["flight_end_s"]) == 2 and record["flight_end_s"][0] < record["flight_end_s"][1]
     capsys.readouterr()
 
     assert pilco_learn.main([*argv, "--out", str(out), "--allow-dirty"]) == 0
-    assert "skip tiny/mdp0/seed0: complete at this commit" in capsys.readouterr().out
+    assert "skip tiny/mdp0/seed0: complete with this code" in capsys.readouterr().out
     assert json.loads(out.read_text()) == doc
+
+    # other code is a different run: it runs again (a stand-in run, the real one was checked above)
+    with monkeypatch.context() as patch:
+        patch.setattr(pilco_learn, "code_key", fake_code_key("code-2"))
+        measured = {k: v for k, v in record.items() if k not in ("commit", "dirty", "code", "settings")}
+        patch.setattr(pilco_learn, "run_one", lambda *args: measured)
+        assert pilco_learn.main([*argv, "--out", str(out), "--allow-dirty"]) == 0
+        assert "run tiny/mdp0/seed0" in capsys.readouterr().out
+        assert json.loads(out.read_text())["runs"]["tiny/mdp0/seed0"]["code"]["hash"] == "code-2"
+        out.write_text(json.dumps(doc))  # back to the real record
 
     # other settings are a different run: it is run again, not skipped
     assert pilco_learn.main([*argv, "--max-flights", "1", "--out", str(out), "--allow-dirty"]) == 0

@@ -18,6 +18,7 @@ from benchmarks import stress_pilco as stress
 from sb3_pilco import PILCO
 from sb3_pilco.common.warnings import PILCONumericalWarning
 from sb3_pilco.pilco.start_state import estimate_start_distribution
+from tests.support.records import fake_code_key
 
 TINY = ["--max-n", "30", "--max-h", "2", "--set", "policy_opt_iters=2", "--set", "gp_train_iters=3"]
 TINY_SETTINGS = {"policy_opt_iters": 2, "gp_train_iters": 3}
@@ -228,7 +229,10 @@ def test_numerical_repairs_without_a_warning_are_flagged() -> None:
 
 
 # ------------------------------------------------------------------------------------------------ driver
-def test_the_sweep_records_summarises_and_resumes(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_the_sweep_records_summarises_and_resumes(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(stress, "code_key", fake_code_key("code-1"))
     out = tmp_path / "stress.json"
     argv = ["--runs", "6", "--only", "0", "2", *TINY, "--out", str(out), "--allow-dirty"]
     assert stress.main(argv) == 0
@@ -239,8 +243,9 @@ def test_the_sweep_records_summarises_and_resumes(tmp_path: Path, capsys: pytest
         record = doc["runs"][key]
         assert record["spec"] == {**plan[index].__dict__, "N": min(plan[index].N, 30), "H": 2}
         assert record["settings"] == stress.run_settings(plan[index], TINY_SETTINGS)
-        for field in ("commit", "dirty", "machine", "versions"):
+        for field in ("commit", "dirty", "code", "machine", "versions"):
             assert field in record
+        assert record["code"]["hash"] == "code-1" and set(stress.CODE_FILES) <= set(record["code"]["trees"])
         assert record["completed"] and record["finite"]
     summary = doc["summary"]
     assert summary["runs"] == summary["completed"] == summary["finite"] == 2
@@ -249,9 +254,21 @@ def test_the_sweep_records_summarises_and_resumes(tmp_path: Path, capsys: pytest
 
     assert stress.main(argv) == 0  # the second invocation skips the recorded runs
     printed = capsys.readouterr().out
-    assert "skip run000: recorded at this commit" in printed and "skip run002" in printed
+    assert "skip run000: recorded with this code" in printed and "skip run002" in printed
     assert "run run0" not in printed
     assert json.loads(out.read_text()) == doc
+
+    # other code runs them again (stand-in runs; the real ones were checked above)
+    with monkeypatch.context() as patch:
+        patch.setattr(stress, "code_key", fake_code_key("code-2"))
+        kept = ("commit", "dirty", "code", "machine", "versions", "spec", "settings")
+        measured = {k: v for k, v in doc["runs"]["run000"].items() if k not in kept}
+        patch.setattr(stress, "run_one", lambda *args: measured)
+        assert stress.main(argv) == 0
+        printed = capsys.readouterr().out
+        assert "run run000" in printed and "run run002" in printed
+        assert {r["code"]["hash"] for r in json.loads(out.read_text())["runs"].values()} == {"code-2"}
+        out.write_text(json.dumps(doc))  # back to the real records
 
     # another run joins the file; other settings run a recorded one again
     changed = [*argv[:-3], "--set", "policy_opt_iters=1", "--only", "2", "--out", str(out), "--allow-dirty"]
@@ -270,6 +287,7 @@ def test_a_failing_run_is_listed_with_its_seed_and_retried_on_request(
     out = tmp_path / "stress.json"
     argv = ["--runs", "6", "--only", "1", "3", *TINY, "--out", str(out), "--allow-dirty"]
     monkeypatch.setattr(PILCO, "_optimise_policy", boom)
+    monkeypatch.setattr(stress, "code_key", fake_code_key("code-1"))
     assert stress.main(argv) == 0  # both runs fail; the sweep goes on to the end
     summary = json.loads(out.read_text())["summary"]
     assert summary["completed"] == 0 and summary["runs"] == 2
@@ -278,6 +296,7 @@ def test_a_failing_run_is_listed_with_its_seed_and_retried_on_request(
         (3, 3, "ValueError: bad J"),
     ]
     monkeypatch.undo()
+    monkeypatch.setattr(stress, "code_key", fake_code_key("code-1"))
     capsys.readouterr()
     assert stress.main(argv) == 0
     assert "skip run001" in capsys.readouterr().out  # a recorded failure is a result...
