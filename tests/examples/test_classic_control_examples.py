@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,10 +22,10 @@ from examples import cartpole_swingup, classic_control
 from examples._trials import Evaluation
 from examples.envs.cartpole_swingup import saturating_loss
 from sb3_pilco import PILCO
+from tests.support.examples import run_example as run_quietly
 
 pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SMOKE_TRIALS = 2
 SUMMARY_KEYS = {
     "env",
@@ -56,22 +54,8 @@ SUMMARY_KEYS = {
 
 
 def run_example(script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    """Run ``examples/<script>`` with ``CI=1`` in ``cwd``; fail with its output if it exits non-zero."""
-    env = {**os.environ, "CI": "1", "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
-    cwd.mkdir(parents=True, exist_ok=True)
-    result = subprocess.run(
-        [sys.executable, str(EXAMPLES / script), "--verbose", "0", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 0, (
-        f"{script} exited with {result.returncode}\n"
-        f"--- stdout (end) ---\n{result.stdout[-3000:]}\n--- stderr (end) ---\n{result.stderr[-3000:]}"
-    )
-    return result
+    """:func:`tests.support.examples.run_example` with ``--verbose 0``."""
+    return run_quietly(script, "--verbose", "0", *args, cwd=cwd)
 
 
 def check_summary(folder: Path, *, env_id: str, episode_steps: int, dt: float) -> dict:

@@ -14,9 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -24,8 +21,8 @@ import pytest
 
 import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
 from sb3_pilco import PILCO
+from tests.support.examples import run_example
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SMOKE_MAX_TRIALS = 2  # fly_helicopter.main's trial cap in a smoke test
 SMOKE_GIF_STEPS = 30  # ... and the length of its GIF flight
 SMOKE_RANDOM_STEPS = 30  # the smoke budget's n_initial_transitions, flown with random actions first
@@ -62,25 +59,6 @@ SUMMARY_KEYS = {
     "gif_flight_steps",
     "gif_flight_return",
 }
-
-
-def run_example(script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    """Run ``examples/<script>`` with ``CI=1`` in ``cwd``; fail with its output if it exits non-zero."""
-    env = {**os.environ, "CI": "1", "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
-    cwd.mkdir(parents=True, exist_ok=True)
-    result = subprocess.run(
-        [sys.executable, str(EXAMPLES / script), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 0, (
-        f"{script} exited with {result.returncode}\n"
-        f"--- stdout (end) ---\n{result.stdout[-3000:]}\n--- stderr (end) ---\n{result.stderr[-3000:]}"
-    )
-    return result
 
 
 def fly_gif_flight(model: PILCO, max_steps: int) -> tuple[int, float]:
