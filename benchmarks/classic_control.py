@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -37,13 +36,13 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.records import (  # noqa: E402
+    LoadMeter,
     clean_revision,
     code_key,
-    cpu_times,
     is_current,
     machine_info,
     package_versions,
-    steal_fraction,
+    write_json,
 )
 from examples import cartpole_swingup, classic_control  # noqa: E402
 
@@ -75,14 +74,12 @@ def example_for(task: str, seed: int, args: argparse.Namespace) -> tuple[Any, Ca
 
 def run_one(example_args: Any, learn: Callable[[Any], Any]) -> dict[str, Any]:
     """Learn through the example; return the record's measured part."""
-    load_before, cpu_before, start = os.getloadavg(), cpu_times(), time.perf_counter()
+    load, start = LoadMeter(), time.perf_counter()
     result, summary = learn(example_args)
     return {
         "status": "complete",
         "total_wall_s": time.perf_counter() - start,  # learning and evaluations
-        "load_avg_before": load_before,
-        "load_avg_after": os.getloadavg(),
-        "cpu_steal": steal_fraction(cpu_before, cpu_times()),
+        **load.fields(),
         "summary": summary,
         "flight_log": result.model.flight_log,
     }
@@ -90,14 +87,6 @@ def run_one(example_args: Any, learn: Callable[[Any], Any]) -> dict[str, Any]:
 
 def run_key(task: str, seed: int) -> str:
     return f"{task}/seed{seed}"
-
-
-def write_doc(path: Path, doc: dict[str, Any]) -> None:
-    """Write the records, through a temporary file, so a kill never leaves half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, allow_nan=True) + "\n")
-    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
                 "settings": settings,
                 **part,
             }
-            write_doc(args.out, doc)
+            write_json(args.out, doc)
             summary = part["summary"]
             print(
                 f"done {key}: solved={summary['solved']} trials={summary['trials']} "

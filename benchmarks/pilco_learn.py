@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -34,13 +33,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.records import (  # noqa: E402
+    LoadMeter,
     clean_revision,
     code_key,
-    cpu_times,
     is_current,
     machine_info,
     package_versions,
-    steal_fraction,
+    write_json,
 )
 from heli_gym import FULL_FLIGHT_STEPS  # noqa: E402
 from heli_gym.tasks.mdps import sample_wind_params  # noqa: E402  (importing heli_gym registers the env)
@@ -136,14 +135,12 @@ def run_one(task: Task, seed: int, overrides: dict[str, Any], args: argparse.Nam
     if args.checkpoint_dir is not None:
         folder = args.checkpoint_dir / args.label / task.name / f"seed{seed}"
         callbacks.append(CheckpointEveryTrial(folder, keep_last=None))
-    load_before, cpu_before = os.getloadavg(), cpu_times()
+    load = LoadMeter()
     model.learn(10**9, callback=callbacks)
     return {
         "status": "complete",
         "wall_s": time.perf_counter() - stopper.start,
-        "load_avg_before": load_before,
-        "load_avg_after": os.getloadavg(),
-        "cpu_steal": steal_fraction(cpu_before, cpu_times()),
+        **load.fields(),
         "torch_threads": 1 if model.n_threads is not None else torch.get_num_threads(),
         "kernel_workers": resolve_threads(model.n_threads) or torch.get_num_threads(),
         "summary": summarise(model.flight_log, stopper.flight_end_s, stopper.first_full),
@@ -216,10 +213,7 @@ def main(argv: list[str] | None = None) -> int:
                 **run_one(task, seed, overrides, args),
             }
             doc["runs"][key] = record
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = args.out.with_suffix(".tmp")
-            tmp.write_text(json.dumps(doc, indent=1, allow_nan=True) + "\n")
-            tmp.replace(args.out)
+            write_json(args.out, doc)
             print(f"done {key}: {json.dumps(record['summary'])}", flush=True)
     return 0
 

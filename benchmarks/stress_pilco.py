@@ -47,7 +47,6 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 import traceback
@@ -62,13 +61,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.pilco_learn import Task, sampled_tasks  # noqa: E402
 from benchmarks.suite.records import (  # noqa: E402
+    LoadMeter,
     clean_revision,
     code_key,
-    cpu_times,
     is_current,
     machine_info,
     package_versions,
-    steal_fraction,
     write_json,
 )
 
@@ -285,7 +283,7 @@ def run_one(spec: RunSpec, settings: dict[str, Any]) -> dict[str, Any]:
     recorded: list[dict[str, Any]] = []
     phase = "data"
     start = time.perf_counter()
-    load_before, cpu_before = os.getloadavg(), cpu_times()
+    load = LoadMeter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -333,8 +331,7 @@ def run_one(spec: RunSpec, settings: dict[str, Any]) -> dict[str, Any]:
             }
         recorded += [_warning_record(w, phase) for w in caught]
     out["wall_s"] = time.perf_counter() - start
-    out["load_avg_before"], out["load_avg_after"] = load_before, os.getloadavg()
-    out["cpu_steal"] = steal_fraction(cpu_before, cpu_times())
+    out.update(load.fields())
     out["warnings"] = recorded
     j_start, j_end = out.get("J_start", math.nan), out.get("J_end", math.nan)
     out["finite"] = out["completed"] and _finite(j_end)
@@ -453,9 +450,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         doc["runs"][spec.key] = record
         doc["summary"] = summarise(doc["runs"])
-        tmp = args.out.with_suffix(".tmp")
-        write_json(tmp, doc)
-        tmp.replace(args.out)
+        write_json(args.out, doc)
         print(
             f"done {spec.key}: completed {record['completed']} J {record.get('J_start')} -> "
             f"{record.get('J_end')}, {len(record['warnings'])} warnings, {record['wall_s']:.1f} s",

@@ -72,6 +72,26 @@ def steal_fraction(before: dict[str, int] | None, after: dict[str, int] | None) 
     return (after.get("steal", 0) - before.get("steal", 0)) / total if total > 0 else None
 
 
+class LoadMeter:
+    """The machine's load over a run: the load average before and after, and the CPU steal between.
+
+    ``meter = LoadMeter()`` when the run starts; ``meter.fields()`` when it ends gives the record's
+    ``load_avg_before``, ``load_avg_after`` (1, 5 and 15 min) and ``cpu_steal`` (:func:`steal_fraction`).
+    """
+
+    def __init__(self) -> None:
+        self.load_before = os.getloadavg()
+        self.cpu_before = cpu_times()
+
+    def fields(self) -> dict[str, Any]:
+        """``{"load_avg_before": (3,), "load_avg_after": (3,), "cpu_steal": float | None}`` up to now."""
+        return {
+            "load_avg_before": self.load_before,
+            "load_avg_after": os.getloadavg(),
+            "cpu_steal": steal_fraction(self.cpu_before, cpu_times()),
+        }
+
+
 def package_versions() -> dict[str, str | None]:
     """Versions of the packages the results depend on (``None`` when one does not import)."""
     versions: dict[str, str | None] = {}
@@ -236,9 +256,16 @@ def is_current(
 
 
 def write_json(path: Path, data: Any) -> Path:
-    """Write ``data`` as indented JSON, creating the folder; returns ``path``."""
+    """Write ``data`` as indented JSON, creating the folder; returns ``path``.
+
+    The text goes to ``<path>.tmp`` first and replaces ``path`` in one step, so a run killed while writing
+    leaves the previous file whole (the resumable benchmarks rewrite their records after every run).
+    """
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=1, sort_keys=False, allow_nan=True) + "\n")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=False, allow_nan=True) + "\n")
+    os.replace(tmp, path)
     return path
 
 

@@ -38,7 +38,7 @@ import torch
 
 from sb3_pilco.common.warnings import PILCONumericalError
 
-__all__ = ["GuardedLBFGS", "LBFGSRun", "NonFiniteObjective"]
+__all__ = ["GuardedLBFGS", "LBFGSRun", "NonFiniteObjective", "stall_point", "stall_reached"]
 
 
 class _Stalled(Exception):
@@ -181,11 +181,8 @@ class GuardedLBFGS:
         return LBFGSRun(iterations, failure, stalled)
 
     def stalled(self) -> bool:
-        """The stall rule: the best value improved by at most ``stall_rtol·|best|`` over ``stall_evals``."""
-        if self.stall_evals is None or len(self.values) <= self.stall_evals:
-            return False
-        best_then = min(self.values[: -self.stall_evals])
-        return best_then - self.best_value <= self.stall_rtol * abs(self.best_value)
+        """The stall rule (:func:`stall_reached`) on the finite values seen so far."""
+        return self.stall_evals is not None and stall_reached(self.values, self.stall_evals, self.stall_rtol)
 
     def restore_best(self) -> None:
         """Copy the best parameters seen (the start if none was finite) back into ``params``."""
@@ -238,6 +235,28 @@ class GuardedLBFGS:
         if self.stalled():
             raise _Stalled
         return value
+
+
+def stall_reached(values: Sequence[float], evals: int, rtol: float) -> bool:
+    """Whether the best of ``values`` improved by at most ``rtol·|best|`` over its last ``evals`` entries.
+
+    :param values: ``(n,)`` the finite objective values in evaluation order.
+    :param evals: the window (``policy_opt_stall[0]``); False while ``n <= evals``.
+    :param rtol: the relative improvement that counts as none (``policy_opt_stall[1]``).
+    """
+    if len(values) <= evals:
+        return False
+    best = min(values)
+    return min(values[:-evals]) - best <= rtol * abs(best)
+
+
+def stall_point(values: Sequence[float], evals: int, rtol: float) -> int:
+    """The number of evaluations after which the stall rule would end a run whose values were ``values``.
+
+    ``len(values)`` if it never fires: replaying a recorded trace (``benchmarks/stall_rules.py``) gives the
+    evaluations that a rule would have spent, without running the optimisation again.
+    """
+    return next((n for n in range(1, len(values) + 1) if stall_reached(values[:n], evals, rtol)), len(values))
 
 
 def _checked_scales(params: Sequence[torch.Tensor], scales: Sequence[torch.Tensor]) -> list[torch.Tensor]:

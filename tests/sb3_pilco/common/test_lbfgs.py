@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from sb3_pilco.common.lbfgs import GuardedLBFGS, NonFiniteObjective
+from sb3_pilco.common.lbfgs import GuardedLBFGS, NonFiniteObjective, stall_point, stall_reached
 from sb3_pilco.common.warnings import PILCONumericalError
 
 F64 = torch.float64
@@ -139,6 +139,26 @@ def test_stall_rule_lets_a_falling_objective_run():
     run = lbfgs.run(max_iter=20, max_eval=25)
     assert not run.stalled
     assert lbfgs.evaluations >= 20
+
+
+def test_stall_reached_compares_the_best_before_the_window_with_the_best():
+    values = [-1.0, -5.0, -9.0, -10.0, -10.005, -10.006]
+    assert not stall_reached(values[:2], 2, 1.0)  # not more values than the window
+    assert not stall_reached(values[:4], 2, 1e-3)  # -5 -> -10 over the last two
+    assert stall_reached(values[:6], 2, 1e-3)  # -10 -> -10.006: 6e-4 of |best|
+    assert not stall_reached(values[:6], 2, 1e-4)
+    assert not stall_reached(values[:6], 3, 1e-3)  # -9 -> -10.006 over the last three
+
+
+def test_stall_point_replays_the_rule_on_a_trace():
+    values = [-1.0, -5.0, -9.0, -10.0, -10.005, -10.006, -20.0]
+    assert stall_point(values, 2, 1e-3) == 6  # fires at the sixth value, before the drop to -20
+    assert stall_point(values, 2, 1e-5) == len(values)  # never fires: the whole trace
+    # the optimiser's own rule ends at the same evaluation as the replay of its recorded values
+    w = torch.ones(3, dtype=F64, requires_grad=True)
+    lbfgs = GuardedLBFGS(lambda: (w**4).sum() - 1.0, [w], stall_evals=3, stall_rtol=1e-4)
+    lbfgs.run(max_iter=500, max_eval=1000)
+    assert lbfgs.stalled() and stall_point(lbfgs.values, 3, 1e-4) == lbfgs.evaluations
 
 
 @pytest.mark.parametrize("evals, rtol", [(0, 1e-3), (3, -1.0), (3, math.nan)])
