@@ -34,6 +34,7 @@ from benchmarks.suite.evaluation import (
 from benchmarks.suite.progress import SuiteCallback, TrainingLog
 from benchmarks.suite.records import (
     RUN_SCHEMA,
+    LoadMeter,
     code_key,
     git_revision,
     machine_info,
@@ -426,7 +427,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
 
     torch.set_num_threads(max(1, spec.torch_threads))
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    t0 = time.perf_counter()
+    t0, load = time.perf_counter(), LoadMeter()
     outcome: RunOutcome | None = None
     error: str | None = None
     try:
@@ -435,5 +436,6 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         error = traceback.format_exc()
     record = build_record(spec, outcome, error, started)
     record["process_wall_s"] = time.perf_counter() - t0
+    record.update(load.fields())  # this process's: the last part of a resumed run
     write_json(Path(spec.out_dir) / "runs" / f"{spec.run_id}.json", record)
     return record
