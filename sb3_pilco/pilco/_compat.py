@@ -32,7 +32,7 @@ _LEGACY = ("data_obs", "data_actions", "data_next_obs", "data_rewards")
 #: Old attribute name → current one (a zip's attributes are renamed, their values kept).
 _RENAMED = {"checkpoint": "gradient_checkpointing"}
 #: Settings added after zips were written → the value that does what the code that wrote such a zip did.
-_ADDED = {"rbf_centres": "start"}
+_ADDED = {"rbf_centres": "start", "policy_opt_stall": None, "policy_opt_precondition": False}
 
 
 def resolve_gradient_checkpointing(

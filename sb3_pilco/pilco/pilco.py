@@ -91,14 +91,16 @@ class PILCO(BaseAlgorithm):
     :param policy_opt_max_evals: most evaluations of ``J`` per optimisation (``1.25·policy_opt_iters``).
     :param policy_restarts: restarts after a NaN/inf objective or a failed Cholesky at the start point.
     :param policy_opt_stall: ``(evals, rtol)``: end a policy optimisation early once the best ``J`` has
-        improved by at most ``rtol·|J|`` over the last ``evals`` evaluations. None (default): every
-        optimisation spends its budget.
+        improved by at most ``rtol·|J|`` over the last ``evals`` evaluations. Default ``(10, 1e-3)``: on the
+        recorded traces of MDP 0 it stops the flat tails after 28–29 of 53–59 evaluations, below the
+        full-budget ``J`` (``benchmarks/results/planning/stall_rules.json``). None: every optimisation spends
+        its budget (the behaviour before this default, and pilco-matlab's).
     :param policy_opt_precondition: search over the policy parameters in units of the spread of the policy
         input over the data (gains per input std, RBF centres in input stds; a diagonal change of variables,
-        :meth:`~sb3_pilco.pilco.policies.PILCOPolicy.optimisation_scales`). It reaches the same J in fewer
-        evaluations, and with ``policy_opt_stall=(5, 1e-3)`` learned in fewer flights on nine of ten MDPs
-        but did not fly the tenth (``docs/modules/pilco.md``, *Speed*), so it is off by default (the
-        parameters' own units, as pilco-matlab).
+        :meth:`~sb3_pilco.pilco.policies.PILCOPolicy.optimisation_scales`). On (default): it reaches the same
+        ``J`` in fewer evaluations, and with ``policy_opt_stall=(10, 1e-3)`` MDPs 0–9 flew in a median of
+        4.5 flights against 7 (``docs/modules/pilco.md``, *Speed*). Off: the parameters' own units, as
+        pilco-matlab.
     :param sparse_threshold: use the sparse (FITC) dynamics GP above this many transitions: an int (default
         300), ``"auto"`` (``n_inducing``: once the data outgrow the inducing set, as pilco-matlab's ``N > M``;
         cheaper, but it learned in more flights on MDPs 1, 5 and 6, see the docs) or None (never).
@@ -170,8 +172,8 @@ class PILCO(BaseAlgorithm):
         policy_opt_iters: int = 50,
         policy_opt_max_evals: int | None = None,
         policy_restarts: int = 2,
-        policy_opt_stall: tuple[int, float] | None = None,
-        policy_opt_precondition: bool = False,
+        policy_opt_stall: tuple[int, float] | None = (10, 1e-3),
+        policy_opt_precondition: bool = True,
         sparse_threshold: int | str | None = 300,
         n_inducing: int = 200,
         gp_kwargs: dict[str, Any] | None = None,
