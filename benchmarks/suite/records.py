@@ -34,12 +34,40 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def _cpu_flags() -> list[str]:
+    """The vector instruction sets of ``/proc/cpuinfo`` that change float sums (``avx2``, ``avx512f``)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return sorted(f for f in line.split(":", 1)[1].split() if f.startswith(("avx", "fma")))
+    except OSError:
+        pass
+    return []
+
+
+def _torch_cpu_capability() -> str | None:
+    """The vector kernels torch dispatches to (``AVX2``, ``AVX512``); None without torch."""
+    try:
+        import torch
+    except ImportError:
+        return None
+    return str(torch.backends.cpu.get_cpu_capability())
+
+
 def machine_info() -> dict[str, Any]:
-    """Where the run happened: OS, CPU model and count, Python, the thread settings."""
+    """Where the run happened: OS, CPU model, vector instruction sets and count, Python, the thread settings.
+
+    The instruction sets are part of what a seeded run repeats: torch's and MKL's float64 kernels sum in an
+    order that depends on the vector width, so the same seed can learn other flights on an AVX-512 machine
+    than on an AVX2 one (docs/modules/pilco.md, *Reproducibility across machines*).
+    """
     return {
         "platform": platform.platform(),
         "machine": platform.machine(),
         "cpu": _cpu_model(),
+        "cpu_flags": _cpu_flags(),
+        "torch_cpu_capability": _torch_cpu_capability(),
+        "mkl_cbwr": os.environ.get("MKL_CBWR"),
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),

@@ -61,19 +61,19 @@ class StopAfterTrials(BaseCallback):
         return self.trials < self.n
 
 
-#: the first three flights of ``PILCO("MlpPolicy", MDP 0, seed=0)`` with the defaults, as the committed
-#: learning records have them: ``benchmarks/results/pilco_learn/checkpointed_mdp0_seed0.json``
-#: (``benchmarks/pilco_learn.py``, the same construction and one ``learn`` call) and ``make demo``'s job in
-#: ``benchmarks/results/demo/demo_b84cc19.json``, both 8, 14, 6, 24, 50, 81, then 6000 steps
-RECORDED_FIRST_FLIGHTS = [8, 14, 6]
+#: the first three flights of ``PILCO("MlpPolicy", MDP 0, seed=0)`` with the defaults since 52d84f1 (the
+#: preconditioned search, stall (10, 1e-3)), on the float code path that ``tests/conftest.py`` fixes
+#: (``MKL_CBWR=AVX2,STRICT``, torch's AVX2 kernels). Without it the same seed learns other flights on other
+#: CPUs (docs/modules/pilco.md, *Reproducibility across machines*).
+RECORDED_FIRST_FLIGHTS = [8, 26, 11]
 
 
 def test_the_user_story_with_the_real_defaults():
     """``PILCO("MlpPolicy", env, seed=0).learn(...)`` on MDP 0, unchanged defaults, three trials.
 
-    What is learned does not depend on the threads (``n_threads``, ``test_deterministic.py``), so the flights
-    are those of the committed record to the step. Random actions crash in about 3 steps; the learned flights
-    are longer from the first.
+    What is learned does not depend on the threads (``n_threads``, ``test_deterministic.py``), and the tests
+    fix the float code path, so the flights are pinned to the step. Random actions crash in about 3 steps;
+    the learned flights are longer from the first.
     """
     random_mean = random_flight_lengths().mean()
     assert 2.0 < random_mean < 5.0  # "crash in about 3 steps"

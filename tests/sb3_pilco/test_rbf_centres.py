@@ -90,12 +90,21 @@ def test_data_centres_are_distinct_visited_policy_inputs_with_the_spread_as_leng
 
 
 def test_data_centres_span_the_visited_region_start_centres_collapse():
+    """The centres as ``learn()`` sets them before its first optimisation (the search then moves them)."""
     stds = {}
     for mode in ("data", "start"):
         model = _cartpole_pilco(mode)
+        initial: list[torch.Tensor] = []
+        reset = model._initialise_policy
+
+        def initialise_and_keep(start, model=model, reset=reset, initial=initial):
+            reset(start)
+            initial.append(model.policy.controller.controller.pseudo_inputs.detach().clone())
+
+        model._initialise_policy = initialise_and_keep  # type: ignore[method-assign]
         model.learn(N_RANDOM + 1)  # the random data, one model fit, a 2-iteration optimisation, a flight
-        assert model.n_policy_optimisations == 1
-        stds[mode] = model.policy.controller.controller.pseudo_inputs.detach().std(0)
+        assert model.n_policy_optimisations == 1 and len(initial) == 1
+        stds[mode] = initial[0].std(0)
         visited = model.policy.policy_input(torch.as_tensor(model.dataset.observations[:N_RANDOM]))
         moving = visited.std(0) > 0.1  # the inputs that the random actions moved
     assert int(moving.sum()) >= 3
