@@ -4,9 +4,10 @@
 Subcommands (``python benchmarks/heli_suite.py SUBCOMMAND --help``):
 
 * ``run``: the sweep (algorithms × MDPs × seeds), one JSON per run, then ``summary.json`` and the figures.
-* ``summarize``: rebuild ``summary.json`` and the figures from the run JSONs already in ``--out``.
+* ``summarize``: rebuild ``summary.json`` and the figures from the run records (``--records`` folders).
 * ``generalise``: fly the saved policies of the runs on all MDPs (heatmap, fraction surviving ≥ 80% of tasks).
-* ``report``: write ``docs/results.md`` (Tables 2 and 3 beside the published numbers) and copy the figures.
+* ``report``: write ``docs/results.md`` (Tables 2 and 3 beside the published numbers) and copy the figures,
+  all built from the run records (``--records``; default ``--out`` and ``benchmarks/results/suite/records``).
 
 See ``benchmarks/README.md`` for the output layout and the JSON fields.
 """
@@ -23,14 +24,14 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suite.backends import BACKENDS, run_many  # noqa: E402
-from benchmarks.suite.config import ALGOS, ALL_MDPS, RunSpec, resolve_per_algo  # noqa: E402
-from benchmarks.suite.records import code_key, is_current, load_runs, read_json, write_json  # noqa: E402
-from benchmarks.suite.runners import CODE_FILES  # noqa: E402
+from benchmarks.suite.config import ALGOS, ALL_MDPS, CODE_FILES, RunSpec, resolve_per_algo  # noqa: E402
+from benchmarks.suite.records import REPO_ROOT, code_key, load_records, read_json, write_json  # noqa: E402
+from benchmarks.suite.skip import pending  # noqa: E402
+from benchmarks.suite.tasks import select_tasks  # noqa: E402
 
 DEFAULT_OUT = Path("benchmarks/results")
-#: ``RunSpec`` fields that ``--skip-existing`` does not compare: where the records go, and how (not what)
-#: a run continues.
-SKIP_FREE_FIELDS = ("out_dir", "resume")
+#: The committed suite records (``report`` reads them beside ``<out>/runs``).
+COMMITTED_RECORDS = REPO_ROOT / "benchmarks" / "results" / "suite" / "records"
 
 
 # --- argument helpers ---------------------------------------------------------------------------
@@ -64,7 +65,7 @@ def parse_algos(names: Sequence[str]) -> list[str]:
 
 
 def parse_mdps(values: Sequence[str]) -> list[int]:
-    """MDP numbers; ``all`` is 0..9."""
+    """MDP numbers; ``all`` is 0..9; none: only sampled tasks."""
     if list(values) == ["all"]:
         return list(ALL_MDPS)
     mdps = [int(v) for v in values]
@@ -85,16 +86,17 @@ def build_specs(args: argparse.Namespace) -> list[RunSpec]:
     every = parse_key_values(args.eval_every)
     extra = parse_key_values(args.algo_kwargs, dict)
     env_kwargs = json.loads(args.env_kwargs)
+    tasks = select_tasks(parse_mdps(args.mdps), args.sampled_tasks, args.only_sampled)
     specs = []
     for algo in parse_algos(args.algos):
         spec = ALGOS[algo]
         seeds = [0] if spec.family == "weak" else args.seeds
-        for mdp in parse_mdps(args.mdps):
+        for task in tasks:
             for seed in seeds:
                 specs.append(
                     RunSpec(
                         algo=algo,
-                        mdp=mdp,
+                        mdp=task.mdp,
                         seed=seed,
                         budget_steps=resolve_per_algo(budgets, algo, spec.default_budget),
                         eval_every=resolve_per_algo(every, algo, spec.default_eval_every),
@@ -109,34 +111,16 @@ def build_specs(args: argparse.Namespace) -> list[RunSpec]:
                         torch_threads=args.torch_threads,
                         vec_env=args.vec_env,
                         resume=not args.no_resume,
+                        task=task.name,
+                        wind_params=task.wind_params,
+                        label=args.label,
+                        extra_trials=args.extra_trials,
+                        max_trials=args.max_trials,
                     )
                 )
     if args.skip_existing:
-        key = code_key(extra=CODE_FILES)
-        specs = [s for s in specs if not is_complete(Path(args.out), s, key)]
+        specs = pending(specs, code_key(extra=CODE_FILES))
     return specs
-
-
-def _compared(spec: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in spec.items() if k not in SKIP_FREE_FIELDS}
-
-
-def is_complete(out: Path, spec: RunSpec, key: dict[str, Any]) -> bool:
-    """Whether ``out`` holds the run's current final record: status ``ok`` (a ``partial`` or ``error`` one is
-    not), the same spec but for :data:`SKIP_FREE_FIELDS`, and the same code (``records.is_current``).
-
-    :param key: ``records.code_key(extra=CODE_FILES)`` of the checkout.
-    """
-    path = out / "runs" / f"{spec.run_id}.json"
-    try:
-        record = read_json(path)
-    except (OSError, ValueError):
-        return False
-    if not isinstance(record, dict) or not isinstance(record.get("spec"), dict):
-        return False
-    compared = {**record, "spec": _compared(record["spec"])}
-    wanted = _compared(json.loads(json.dumps(spec.to_dict())))  # as the record holds it (lists, not tuples)
-    return is_current(compared, key, {"spec": wanted})
 
 
 def print_record(record: dict[str, Any]) -> None:
@@ -149,29 +133,43 @@ def print_record(record: dict[str, Any]) -> None:
     hit = (
         "no 600 s flight"
         if first is None
-        else f"600 s flight at trial {first['episode']}, step {first['env_steps']}"
+        else f"600 s flight at trial {first['trial']}, step {first['env_steps']}"
     )
     final = record["final_eval"]
+    evaluated = (
+        ""
+        if final is None
+        else f"; final return {final['return_mean']:.4g} ± {final['return_std']:.3g}, "
+        f"survival {final['survival']:.0%}"
+    )
     print(
         f"[done] {record['run_id']}: {record['total']['env_steps']} steps, "
-        f"{record['total']['wall_s']:.0f} s, "
-        f"{hit}; final return {final['return_mean']:.4g} ± {final['return_std']:.3g}, "
-        f"survival {final['survival']:.0%}",
+        f"{record['total']['wall_s']:.0f} s, {hit}{evaluated}",
         flush=True,
     )
 
 
 # --- subcommands --------------------------------------------------------------------------------
-def summarize(out: Path) -> dict[str, Any]:
-    """Rebuild ``summary.json`` and the figures under ``out/plots`` from ``out/runs``."""
+def summarize(out: Path, folders: Sequence[Path] | None = None) -> dict[str, Any]:
+    """Build ``out/summary.json`` and the figures under ``out/plots`` from the run records of ``folders``.
+
+    :param folders: suite output folders or folders of records (``records.load_records``); default ``[out]``.
+    """
     from benchmarks.suite.plots import make_all_plots
     from benchmarks.suite.summary import build_summary
 
-    records = load_runs(out)
+    sources = [out] if folders is None else list(folders)
+    records = load_records(sources)
     summary = build_summary(records)
+    summary["sources"] = [str(folder) for folder in sources]
     summary["plots"] = [str(p.relative_to(out)) for p in make_all_plots(records, out / "plots")]
     write_json(out / "summary.json", summary)
     return summary
+
+
+def record_folders(args: argparse.Namespace) -> list[Path]:
+    """The folders ``summarize`` and ``report`` read: ``--records``, else ``--out`` and the committed ones."""
+    return list(args.records) if args.records else [Path(args.out), COMMITTED_RECORDS]
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -186,7 +184,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_summarize(args: argparse.Namespace) -> int:
-    summary = summarize(Path(args.out))
+    summary = summarize(Path(args.out), record_folders(args))
     print(f"{len(summary['runs'])} run(s) summarised into {Path(args.out) / 'summary.json'}")
     return 0
 
@@ -197,10 +195,10 @@ def cmd_generalise(args: argparse.Namespace) -> int:
     out = Path(args.out)
     algos = set(parse_algos(args.algos))
     records = [
-        r for r in load_runs(out) if r["status"] == "ok" and r["algo"] in algos and r.get("model_path")
+        r for r in load_records([out]) if r["status"] == "ok" and r["algo"] in algos and r.get("model_path")
     ]
     if args.include_weak:
-        records += [r for r in load_runs(out) if r["family"] == "weak" and r["status"] == "ok"][:1]
+        records += [r for r in load_records([out]) if r["family"] == "weak" and r["status"] == "ok"][:1]
     if not records:
         print("no saved policies to generalise (run PILCO with --save-models pilco first)")
         return 1
@@ -220,8 +218,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from benchmarks.suite.report import copy_images, render_results
 
     out = Path(args.out)
-    summary_path = out / "summary.json"
-    summary = read_json(summary_path) if summary_path.exists() and not args.resummarize else summarize(out)
+    folders = record_folders(args)
+    summary = summarize(out, folders)
     plots = [out / p for p in summary.get("plots", [])]
     gen_path = out / "generalisation.json"
     generalisation = read_json(gen_path) if gen_path.exists() else None
@@ -233,7 +231,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     rel = Path(_relpath(images, doc.parent))
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(
-        render_results(summary, names, generalisation, rel.as_posix(), str(summary_path), args.note or [])
+        render_results(
+            summary, names, generalisation, rel.as_posix(), ", ".join(map(str, folders)), args.note or []
+        )
     )
     print(f"wrote {doc} and {len(names)} figure(s) into {images}")
     return 0
@@ -255,7 +255,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run a sweep")
     run.add_argument("--algos", nargs="+", default=["all"], help=f"from {list(ALGOS)}, a family, or all")
-    run.add_argument("--mdps", nargs="+", default=["0"], help="MDP numbers 0..9, or all")
+    run.add_argument("--mdps", nargs="*", default=["0"], help="MDP numbers 0..9, or all (none: sampled only)")
+    run.add_argument(
+        "--sampled-tasks", type=int, default=0, help="also this many tasks drawn by sample_wind_params"
+    )
+    run.add_argument("--only-sampled", type=int, nargs="*", default=None, help="indices of sampled tasks")
+    run.add_argument("--label", default="", help="name of this configuration (part of the run ids)")
+    run.add_argument(
+        "--extra-trials",
+        type=int,
+        default=0,
+        help="with --stop-on-success: trials after the first 600 s flight",
+    )
+    run.add_argument(
+        "--max-trials", type=int, default=0, help="stop after this many trials without a 600 s flight (0: no)"
+    )
     run.add_argument("--seeds", nargs="+", type=int, default=[0])
     run.add_argument(
         "--budget",
@@ -313,8 +327,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-summary", action="store_true", help="do not rebuild summary.json and the figures")
     run.set_defaults(func=cmd_run)
 
+    records_help = "folders of run records (default: --out and benchmarks/results/suite/records)"
     summ = sub.add_parser("summarize", help="rebuild summary.json and the figures")
     summ.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    summ.add_argument("--records", type=Path, nargs="+", default=None, help=records_help)
     summ.set_defaults(func=cmd_summarize)
 
     gen = sub.add_parser("generalise", help="fly saved policies on all MDPs")
@@ -331,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", type=Path, default=DEFAULT_OUT)
     rep.add_argument("--doc", type=Path, default=Path("docs/results.md"))
     rep.add_argument("--images", type=Path, default=Path("docs/images"))
-    rep.add_argument("--resummarize", action="store_true", help="rebuild summary.json first")
+    rep.add_argument("--records", type=Path, nargs="+", default=None, help=records_help)
     rep.add_argument("--note", action="append", help="a line for the Notes section (repeatable)")
     rep.set_defaults(func=cmd_report)
     return parser

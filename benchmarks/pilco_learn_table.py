@@ -1,10 +1,13 @@
-"""Markdown tables of ``benchmarks/pilco_learn.py`` records: one row per run, and the data-efficiency targets.
+"""Markdown tables of PILCO's suite records: one row per run, and the data-efficiency targets.
 
-Every number printed is read from the JSON files given; nothing is typed in::
+Every number printed is read from the records given; nothing is typed in. A path is a suite record
+(``heli_suite/run/v2``, from ``pilco_learn.py`` or ``heli_suite.py run``), a folder of them (a suite ``--out``
+folder: its ``runs/``), or an old ``pilco_learn/run/v1`` file, converted as it is read
+(``benchmarks/suite/convert.py``)::
 
-    python benchmarks/pilco_learn_table.py benchmarks/results/pilco_learn/*.json
-    python benchmarks/pilco_learn_table.py --label defaults --max-flights 10 FILE.json ...
-    python benchmarks/pilco_learn_table.py --update-doc docs/modules/pilco.md FILE.json ...
+    python benchmarks/pilco_learn_table.py benchmarks/results/pilco_learn_runs
+    python benchmarks/pilco_learn_table.py --label defaults --max-flights 10 FOLDER_OR_FILE ...
+    python benchmarks/pilco_learn_table.py --update-doc docs/modules/pilco.md FOLDER_OR_FILE ...
 
 A run *meets* the flight target when its first 6000-step flight came at trial ``--max-flights`` (10) or
 earlier; a run that stopped without one shows the longest flight it flew.
@@ -19,18 +22,38 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from benchmarks.suite import convert
+from benchmarks.suite.records import load_records
 from heli_gym import FULL_FLIGHT_STEPS
 
 
+def _records_at(path: Path) -> list[dict[str, Any]]:
+    """The suite records of a folder, of one record file, or converted from a ``pilco_learn/run/v1`` file."""
+    if path.is_dir():
+        return load_records([path])
+    data = json.loads(path.read_text())
+    if data.get("schema") == convert.V1_SCHEMA:
+        return convert.convert_file(path)
+    return [data]
+
+
+def run_name(record: dict[str, Any]) -> str:
+    """The row name of a run: ``label/task/seedS`` (as ``pilco_learn/run/v1`` keyed its runs)."""
+    return f"{record.get('label') or record['algo']}/{record['task']['name']}/seed{record['seed']}"
+
+
 def load_runs(paths: Iterable[Path], label: str | None = None) -> list[dict[str, Any]]:
-    """Complete run records of the files, keyed by name (``label/task/seed``), optionally one label only."""
+    """The complete PILCO records (status ``ok``, with a flight log) of the paths, optionally of one label,
+    each with its row name under ``name`` (:func:`run_name`), sorted by label, task and seed."""
     runs: list[dict[str, Any]] = []
     for path in paths:
-        for key, record in json.loads(Path(path).read_text())["runs"].items():
-            if record.get("status") != "complete" or (label is not None and not key.startswith(f"{label}/")):
+        for record in _records_at(Path(path)):
+            if record.get("status") != "ok" or "pilco" not in record:
                 continue
-            runs.append({"key": key, **record})
-    return sorted(runs, key=lambda r: (r["key"].split("/")[0], _task_order(r), r["seed"]))
+            if label is not None and record.get("label") != label:
+                continue
+            runs.append({**record, "name": run_name(record)})
+    return sorted(runs, key=lambda r: (r["name"].split("/")[0], _task_order(r), r["seed"]))
 
 
 def _task_order(record: dict[str, Any]) -> tuple[int, int]:
@@ -53,11 +76,12 @@ def run_rows(runs: Sequence[dict[str, Any]]) -> list[str]:
     )
     lines = [head, "|" + "---|" * 11]
     for r in runs:
-        first = r["summary"]["first_full_flight"]
-        lengths = ", ".join(str(int(f["length"])) for f in r["flight_log"])
+        summary = r["pilco"]["summary"]
+        first = summary["first_full_flight"]
+        lengths = ", ".join(str(int(f["length"])) for f in r["pilco"]["flight_log"])
         load = f"{r['load_avg_before'][0]:.1f}, {r['load_avg_after'][0]:.1f}"
         if first is None:
-            cells = [f"none in {r['summary']['flights']}", "–", "–", "–", "–", "–", "–"]
+            cells = [f"none in {summary['flights']}", "–", "–", "–", "–", "–", "–"]
         else:
             phase = first["wall_by_phase_s"]
             cells = [
@@ -69,13 +93,14 @@ def run_rows(runs: Sequence[dict[str, Any]]) -> list[str]:
                 _fmt(first["return"], 1),
                 _fmt(first["best_return_then_5_more"], 1),
             ]
-        lines.append(f"| {r['key']} | {r['commit'][:7]} | {load} | " + " | ".join(cells) + f" | {lengths} |")
+        commit = (r["git"].get("commit") or "?")[:7]
+        lines.append(f"| {r['name']} | {commit} | {load} | " + " | ".join(cells) + f" | {lengths} |")
     return lines
 
 
 def target_lines(runs: Sequence[dict[str, Any]], max_flights: int) -> list[str]:
     """The data-efficiency figures over the runs: successes, median flights, experience and wall time."""
-    firsts = [r["summary"]["first_full_flight"] for r in runs]
+    firsts = [r["pilco"]["summary"]["first_full_flight"] for r in runs]
     flown = [f for f in firsts if f is not None]
     within = [f for f in flown if f["flights_to"] <= max_flights]
 
@@ -113,7 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("files", type=Path, nargs="+")
+    parser.add_argument("files", type=Path, nargs="+", help="suite records, folders of them, or v1 files")
     parser.add_argument("--label", default=None, help="only the runs of this configuration label")
     parser.add_argument("--max-flights", type=int, default=10, help="the flight target")
     parser.add_argument(

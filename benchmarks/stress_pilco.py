@@ -10,7 +10,7 @@ The plan is a list of ``--runs`` run specs drawn from ``numpy.random.default_rng
 seed ``seed0 + i``, and each draws:
 
 * a task: a 2009 training MDP (0..9), or one of 10 testing tasks drawn by ``sample_wind_params``
-  (``pilco_learn.sampled_tasks``);
+  (``benchmarks.suite.tasks.sampled_tasks``);
 * ``N`` real transitions from {100, 150, 200, 300, 500, 1000} (the sparse GP above 300, the default), of one
   data kind: ``random`` (PILCO's own random collection, ``PILCO(..., n_initial_transitions=N).learn(N)``:
   uniform actions, 2–5 steps per crash), ``flights`` (flights of the competition's weak baseline with
@@ -59,7 +59,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.pilco_learn import Task, sampled_tasks  # noqa: E402
 from benchmarks.suite.records import (  # noqa: E402
     LoadMeter,
     clean_revision,
@@ -69,6 +68,8 @@ from benchmarks.suite.records import (  # noqa: E402
     package_versions,
     write_json,
 )
+from benchmarks.suite.tasks import Task  # noqa: E402
+from benchmarks.suite.tasks import task_of as suite_task_of  # noqa: E402
 
 SCHEMA = "stress_pilco/v1"
 SIZES = (100, 150, 200, 300, 500, 1000)
@@ -80,8 +81,8 @@ FLIGHT_CUT = 100  # transitions kept per controlled flight (PILCO's default ΔN_
 RANDOM_PART = 100  # random transitions before the flights of "mixed" (the default n_initial_transitions)
 WIDE_EXTRA_STARTS = 20
 #: This benchmark's own code, keyed beside ``sb3_pilco/`` and ``heli_gym/`` (``records.code_key``): the
-#: script and ``pilco_learn.py``, whose tasks it draws.
-CODE_FILES = ("benchmarks/stress_pilco.py", "benchmarks/pilco_learn.py")
+#: script and ``benchmarks/suite/tasks.py``, whose tasks it draws.
+CODE_FILES = ("benchmarks/stress_pilco.py", "benchmarks/suite/tasks.py")
 TINY_NOISE_FLOOR = 1e-12
 BASE_SETTINGS: dict[str, Any] = {"n_threads": 1}
 
@@ -135,10 +136,8 @@ def make_plan(runs: int, seed0: int = 0) -> list[RunSpec]:
 
 
 def task_of(name: str) -> Task:
-    """The :class:`~benchmarks.pilco_learn.Task` named ``mdp<k>`` or ``sampled<k>``."""
-    if name.startswith("mdp"):
-        return Task(name, mdp=int(name[3:]))
-    return sampled_tasks(N_SAMPLED)[int(name[len("sampled") :])]
+    """The :class:`~benchmarks.suite.tasks.Task` named ``mdp<k>`` or ``sampled<k>`` (of ``N_SAMPLED``)."""
+    return suite_task_of(name, N_SAMPLED)
 
 
 def run_settings(spec: RunSpec, overrides: dict[str, Any]) -> dict[str, Any]:

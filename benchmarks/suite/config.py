@@ -31,6 +31,9 @@ FLIGHT_STEPS = FULL_FLIGHT_STEPS
 ALL_MDPS = tuple(range(10))
 #: Offset of the evaluation seeds, far from any training seed (training uses ``seed`` .. ``seed + n_envs``).
 EVAL_SEED_OFFSET = 1_000_000
+#: The suite's own code, keyed beside ``sb3_pilco/`` and ``heli_gym/`` in every record (``records.code_key``):
+#: the runner, and the two entry points that turn a command line into :class:`RunSpec` s.
+CODE_FILES = ("benchmarks/heli_suite.py", "benchmarks/pilco_learn.py", "benchmarks/suite")
 
 
 @dataclass(frozen=True)
@@ -138,18 +141,29 @@ class RunSpec:
     :param seed: training seed (policy init and the training env's noise).
     :param budget_steps: real env steps of training (0 for the weak baseline).
     :param eval_every: env steps between learning-curve evaluations (SAC/PPO).
-    :param eval_episodes: flights of the final evaluation.
-    :param curve_episodes: flights per learning-curve checkpoint.
+    :param eval_episodes: flights of the final evaluation (0: none).
+    :param curve_episodes: flights per learning-curve checkpoint (0: no checkpoints).
     :param out_dir: the suite's output folder (string, so the spec stays JSON-friendly).
     :param env_kwargs: extra ``gym.make`` kwargs, the same for training and evaluation.
-    :param extra_kwargs: algorithm constructor kwargs overriding the documented settings.
-    :param stop_on_success: stop training at the first full-length training flight (the report's protocol).
+    :param extra_kwargs: algorithm constructor kwargs overriding the documented settings (PILCO: the
+        ``--set`` overrides of ``pilco_learn.py``).
+    :param stop_on_success: stop training ``extra_trials`` trials after the first full-length training
+        flight (the stop rule, :class:`benchmarks.suite.progress.StopRule`).
     :param max_wall_s: stop training after this many seconds (0: no limit).
     :param save_model: save the trained model next to the run JSON.
-    :param torch_threads: ``torch.set_num_threads`` in the worker.
+    :param torch_threads: ``torch.set_num_threads`` in the worker (0: leave torch's own setting, as
+        ``pilco_learn.py`` does, so that PILCO's ``n_threads="auto"`` sees the machine's threads).
     :param vec_env: ``"auto"`` (HeliVecEnv for several PPO envs when it imports), ``"dummy"`` or ``"heli"``.
     :param resume: SAC/PPO: go on from the run's resume state under ``<out>/resume/<run_id>/`` when there is
         one with the same settings (``False``: start over; the old state is replaced at the first checkpoint).
+    :param task: the task's name (``""``: ``mdp<mdp>``; ``sampled<k>`` for a drawn task).
+    :param wind_params: a drawn task's raw wind (``benchmarks.suite.tasks.sampled_tasks``), or ``None``.
+    :param label: the name of the configuration (``pilco_learn.py --label``); part of the run id.
+    :param extra_trials: trials flown after the first full flight before stopping (with ``stop_on_success``).
+    :param max_trials: stop after this many trials without a full flight (0: no limit).
+    :param verbose: the learner's ``verbose``.
+    :param checkpoint_dir: PILCO: save the model after every trial into this folder
+        (``CheckpointEveryTrial``).
     """
 
     algo: str
@@ -168,11 +182,31 @@ class RunSpec:
     torch_threads: int = 1
     vec_env: str = "auto"
     resume: bool = True
+    task: str = ""
+    wind_params: tuple[float, ...] | None = None
+    label: str = ""
+    extra_trials: int = 0
+    max_trials: int = 0
+    verbose: int = 0
+    checkpoint_dir: str | None = None
+
+    @property
+    def task_name(self) -> str:
+        """The task's name: :attr:`task`, or ``mdp<mdp>``."""
+        return self.task or f"mdp{self.mdp}"
 
     @property
     def run_id(self) -> str:
-        """Stable name of the run, used for its JSON and model files."""
-        return f"{self.algo}_mdp{self.mdp}_seed{self.seed}"
+        """Stable name of the run, used for its JSON and model files: ``algo[_label]_task_seedS``."""
+        label = f"_{self.label}" if self.label else ""
+        return f"{self.algo}{label}_{self.task_name}_seed{self.seed}"
+
+    @property
+    def gym_kwargs(self) -> dict[str, Any]:
+        """The env kwargs of training and evaluation: :attr:`env_kwargs` and the task's ``wind_params``."""
+        if self.wind_params is None:
+            return dict(self.env_kwargs)
+        return {**self.env_kwargs, "wind_params": list(self.wind_params)}
 
     @property
     def algo_spec(self) -> AlgoSpec:
@@ -185,6 +219,15 @@ class RunSpec:
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly copy of the fields."""
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunSpec:
+        """The spec a record's ``spec`` holds; fields it lacks (an older record) take their defaults."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        fields = {k: v for k, v in data.items() if k in names}
+        if fields.get("wind_params") is not None:
+            fields["wind_params"] = tuple(fields["wind_params"])
+        return cls(**fields)
 
 
 def eval_seeds(seed: int, n_flights: int) -> list[int]:

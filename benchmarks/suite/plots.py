@@ -126,7 +126,7 @@ def plot_return_vs_experience(records: Sequence[dict[str, Any]], path: Path) -> 
 
     Runs that never flew a full flight are drawn hollow at the experience they used in total.
     """
-    runs = _learning_runs(records)
+    runs = [r for r in _learning_runs(records) if r.get("final_eval")]
     if not runs:
         return _empty(path, "no learning runs")
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
@@ -179,7 +179,7 @@ def plot_learning_curves(records: Sequence[dict[str, Any]], mdp: int, path: Path
         steps = [p["env_steps"] for p in pts]
         ax_r.plot(steps, [-p["return_mean"] for p in pts], "-o", ms=3, color=color, label=label, lw=1.2)
         ax_t.plot(steps, [p["flight_time_mean_s"] for p in pts], "-o", ms=3, color=color, lw=1.2)
-        if final["env_steps"] > 0:  # the final evaluation (``--eval-episodes`` flights) as a star
+        if final and final["env_steps"] > 0:  # the final evaluation (``--eval-episodes`` flights) as a star
             ax_r.plot(final["env_steps"], -final["return_mean"], "*", ms=9, color=color)
             ax_t.plot(final["env_steps"], final["flight_time_mean_s"], "*", ms=9, color=color)
         limit_s = max(limit_s, record.get("flight_steps", 0) * DT_S)

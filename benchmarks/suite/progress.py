@@ -1,5 +1,6 @@
 """Training-progress bookkeeping shared by every learner: the SB3 callback that watches training episodes,
-detects the first full-length flight, and evaluates the policy at checkpoints.
+detects the first full-length flight, evaluates the policy at checkpoints and applies the one stop rule
+(:class:`StopRule`) of every benchmark run.
 
 Training episodes are read from SB3's ``Monitor`` bookkeeping, either from the ``"episode"`` entry of the step
 ``infos`` (SAC, PPO, anything behind ``Monitor``/``VecMonitor``) or, for learners that do not hand their
@@ -33,7 +34,8 @@ class TrainingLog:
     :param n_episodes: count of finished training episodes.
     :param n_trials: the episodes that are trials (all of them, except PILCO's random initial episodes).
     :param longest: longest training flight so far (steps).
-    :param first_success: the episode record of the first full-length flight, or ``None``.
+    :param first_success: the episode record of the first trial that was a full flight
+        (``sb3_pilco.pilco.callbacks.is_full_flight``), or ``None``; random episodes never count.
     :param curve: learning-curve checkpoints (evaluations with ``env_steps``, ``episodes``, ``wall_s``).
     """
 
@@ -75,8 +77,12 @@ class TrainingLog:
         self.longest = max(self.longest, int(length))
         if len(self.episodes) < MAX_STORED_EPISODES or is_record:
             self.episodes.append(record)
-        if self.first_success is None and is_full_flight(length, success_steps):
+        if self.first_success is None and phase != "random" and is_full_flight(length, success_steps):
             self.first_success = record
+
+    def trial_end_s(self) -> list[float]:
+        """The training wall time at the end of each stored trial (PILCO: ``flight_end_s``, one per trial)."""
+        return [e["wall_s"] for e in self.episodes if e["trial"] is not None]
 
     def add_checkpoint(
         self,
@@ -102,16 +108,54 @@ class TrainingLog:
         self.curve.append(point)
 
 
-class SuiteCallback(BaseCallback):
-    """Watches training episodes, evaluates every ``eval_every`` env steps, stops on success or timeout.
+@dataclass(frozen=True)
+class StopRule:
+    """The one stop rule of every run, PILCO and the SB3 learners alike (the step budget aside).
 
-    :param evaluate: evaluates the current policy: ``() -> FlightStats`` (fresh envs, eval seeds).
+    Training stops ``extra_trials`` trials after the first trial that was a full flight (with
+    ``stop_on_success``; ``extra_trials=0`` stops at that flight), or after ``max_trials`` trials without
+    one, or once the run's wall time passes ``max_wall_s``. A trial is a training episode of a learned policy:
+    every SB3 episode, every PILCO flight but its random initial episodes (re-flights count). Replaces
+    ``pilco_learn.py``'s ``FlightStopper``; the library's ``StopTrainingOnFlightLength`` is the same rule
+    with ``extra_trials=0`` and no ``max_trials``.
+
+    :param stop_on_success: stop after the first full flight (and the extra trials).
+    :param extra_trials: trials after the first full flight.
+    :param max_trials: give up after this many trials without a full flight (0: no limit).
+    :param max_wall_s: give up after this many seconds (0: no limit).
+    """
+
+    stop_on_success: bool = False
+    extra_trials: int = 0
+    max_trials: int = 0
+    max_wall_s: float = 0.0
+
+    def reason(self, log: TrainingLog, wall_s: float) -> str | None:
+        """Why training stops now (``"success"``, ``"max_trials"``, ``"max_wall_s"``), or ``None``: go on.
+
+        :param log: the run's training so far.
+        :param wall_s: the run's wall time so far (all its parts).
+        """
+        first = log.first_success
+        if first is not None and self.stop_on_success and log.n_trials >= first["trial"] + self.extra_trials:
+            return "success"
+        if first is None and self.max_trials > 0 and log.n_trials >= self.max_trials:
+            return "max_trials"
+        if self.max_wall_s > 0 and wall_s > self.max_wall_s:
+            return "max_wall_s"
+        return None
+
+
+class SuiteCallback(BaseCallback):
+    """Watches training episodes, evaluates every ``eval_every`` env steps, stops by the :class:`StopRule`.
+
+    :param evaluate: evaluates the current policy: ``() -> FlightStats`` (fresh envs, eval seeds); ``None``
+        takes no checkpoints (``pilco_learn.py``: no evaluation flights).
     :param success_steps: length of a full flight (``config.FLIGHT_STEPS``, 6000).
     :param eval_every: env steps between checkpoints; ``0`` evaluates once per policy update instead
         (PILCO: one checkpoint per trial, taken at the start of the next trial).
     :param monitors: ``Monitor`` wrappers to poll; ``None`` reads the ``"episode"`` entries of ``infos``.
-    :param stop_on_success: end training at the first full-length training flight.
-    :param max_wall_s: end training after this many seconds (``0``: never).
+    :param stop: when to end training (default: never, the budget decides).
     :param label: when given, one progress line per checkpoint is printed with this prefix.
     :param on_checkpoint: called with the callback after every checkpoint (the runner writes a partial record,
         so a run that is killed still leaves its curve behind).
@@ -123,12 +167,11 @@ class SuiteCallback(BaseCallback):
 
     def __init__(
         self,
-        evaluate: Callable[[], FlightStats],
+        evaluate: Callable[[], FlightStats] | None,
         success_steps: int,
         eval_every: int,
         monitors: Sequence[Any] | None = None,
-        stop_on_success: bool = False,
-        max_wall_s: float = 0.0,
+        stop: StopRule | None = None,
         label: str | None = None,
         on_checkpoint: Callable[[SuiteCallback], None] | None = None,
         save_resume: Callable[[SuiteCallback], None] | None = None,
@@ -138,8 +181,7 @@ class SuiteCallback(BaseCallback):
         self.success_steps = success_steps
         self.eval_every = eval_every
         self.monitors = list(monitors) if monitors is not None else None
-        self.stop_on_success = stop_on_success
-        self.max_wall_s = max_wall_s
+        self.stop = stop if stop is not None else StopRule()
         self.label = label
         self.on_checkpoint = on_checkpoint
         self.save_resume = save_resume
@@ -222,11 +264,14 @@ class SuiteCallback(BaseCallback):
         self._resumed = True
 
     def checkpoint(self, trial: int | None = None, iteration: int | None = None) -> None:
-        """Evaluate the current policy and append the result to the learning curve.
+        """Evaluate the current policy and append the result to the learning curve (none without
+        ``evaluate``).
 
         :param trial: trials flown before this checkpoint (PILCO).
         :param iteration: policy optimisations behind the evaluated policy (PILCO).
         """
+        if self.evaluate is None:
+            return
         start = time.perf_counter()
         stats = self.evaluate()
         self.eval_s += time.perf_counter() - start
@@ -259,10 +304,5 @@ class SuiteCallback(BaseCallback):
         return found
 
     def _keep_going(self) -> bool:
-        if self.stop_on_success and self.log.first_success is not None:
-            self.stopped_because = "success"
-            return False
-        if self.max_wall_s > 0 and self.wall_total() > self.max_wall_s:
-            self.stopped_because = "max_wall_s"
-            return False
-        return True
+        self.stopped_because = self.stop.reason(self.log, self.wall_total())
+        return self.stopped_because is None

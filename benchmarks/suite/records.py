@@ -14,8 +14,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-RUN_SCHEMA = "heli_suite/run/v1"
-SUMMARY_SCHEMA = "heli_suite/summary/v1"
+RUN_SCHEMA = "heli_suite/run/v2"
+SUMMARY_SCHEMA = "heli_suite/summary/v2"
 PACKAGES = ("numpy", "torch", "gymnasium", "stable_baselines3", "sb3_pilco", "heli_gym", "matplotlib", "ray")
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: The code every benchmark's results depend on; a benchmark adds its own files (``code_key(extra=...)``).
@@ -313,3 +313,21 @@ def load_runs(out_dir: Path) -> list[dict[str, Any]]:
     if not folder.is_dir():
         return []
     return [read_json(p) for p in sorted(folder.glob("*.json"))]
+
+
+def load_records(folders: Sequence[Path]) -> list[dict[str, Any]]:
+    """The suite run records of several folders, sorted by run id; a missing folder holds none.
+
+    A folder is a suite output folder (its ``runs/`` is read) or a folder of records itself (the committed
+    ``benchmarks/results/suite/records/``). A run id found in two folders is taken from the first.
+    """
+    found: dict[str, dict[str, Any]] = {}
+    for folder in folders:
+        folder = runs_dir(folder) if runs_dir(folder).is_dir() else Path(folder)
+        if not folder.is_dir():
+            continue
+        for path in sorted(folder.glob("*.json")):
+            record = read_json(path)
+            if isinstance(record, dict) and "run_id" in record:
+                found.setdefault(str(record["run_id"]), record)
+    return [found[k] for k in sorted(found)]

@@ -33,7 +33,19 @@ MODEL_FILE = "model.zip"
 BUFFER_FILE = "replay_buffer.pkl"
 NORM_FILE = "vecnormalize.pkl"
 #: ``RunSpec`` fields that do not change what is learned: the parts of one resumed run may differ in them.
-FREE_FIELDS = ("out_dir", "eval_episodes", "max_wall_s", "save_model", "torch_threads", "resume")
+FREE_FIELDS = (
+    "out_dir",
+    "eval_episodes",
+    "max_wall_s",
+    "save_model",
+    "torch_threads",
+    "resume",
+    "verbose",
+    "checkpoint_dir",
+)
+#: ``RunSpec`` fields added with the run schema ``heli_suite/run/v2``: a key holds them only when they differ
+#: from their defaults, so a state saved before them stays usable.
+V2_FIELDS = {"task": "", "wind_params": None, "label": "", "extra_trials": 0, "max_trials": 0}
 
 
 def resume_dir(spec: RunSpec) -> Path:
@@ -47,7 +59,11 @@ def run_key(spec: RunSpec, kwargs: dict[str, Any]) -> dict[str, Any]:
 
     :param kwargs: the learner's constructor kwargs (``sb3_kwargs(spec)``).
     """
-    key = {k: v for k, v in spec.to_dict().items() if k not in FREE_FIELDS}
+    key = {
+        k: v
+        for k, v in spec.to_dict().items()
+        if k not in FREE_FIELDS and not (k in V2_FIELDS and v == V2_FIELDS[k])
+    }
     key.update(
         run_id=spec.run_id,
         kwargs=json.loads(json.dumps(kwargs, sort_keys=True, default=repr)),

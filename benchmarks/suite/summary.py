@@ -1,5 +1,9 @@
-"""The summary JSON: one compact row per run, aggregates per algorithm, the weak-baseline reference per MDP,
-and the data-efficiency ratio (env steps to the first full flight, PILCO vs the best of SAC and PPO)."""
+"""The summary JSON: one compact row per run, aggregates per configuration, the weak-baseline reference per
+MDP, and the data-efficiency ratio (env steps to the first full flight, PILCO vs the best of SAC and PPO).
+
+A configuration is an algorithm (``pilco-linear``) or, for runs with a label (``pilco_learn.py --label``), the
+algorithm and its label (``pilco-linear/defaults``); the data-efficiency ratio compares unlabelled runs only,
+the suite's own protocol."""
 
 from __future__ import annotations
 
@@ -33,12 +37,20 @@ def _eval_view(point: dict[str, Any] | None) -> dict[str, Any] | None:
     return {k: point[k] for k in _EVAL_KEYS if k in point}
 
 
+def config_name(algo: str, label: str | None) -> str:
+    """The configuration of a run: its algorithm, and ``/label`` when it has one."""
+    return f"{algo}/{label}" if label else algo
+
+
 def compact_run(record: dict[str, Any]) -> dict[str, Any]:
     """The summary row of one run record."""
     first = record.get("first_success")
     return {
         "run_id": record["run_id"],
         "algo": record["algo"],
+        "label": record.get("label") or "",
+        "config": config_name(record["algo"], record.get("label")),
+        "task": (record.get("task") or {}).get("name", f"mdp{record['mdp']}"),
         "family": record["family"],
         "mdp": record["mdp"],
         "seed": record["seed"],
@@ -115,8 +127,9 @@ def data_efficiency_ratio(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     Compared on the MDPs both sides ran. When no SAC/PPO run flew a full flight, the ratio is a lower bound
     (their largest budget over PILCO's median); when PILCO never did, there is no ratio.
     """
-    pilco = [r for r in rows if r["family"] == "pilco" and r["status"] in USABLE]
-    rl = [r for r in rows if r["family"] in RL_FAMILIES and r["status"] in USABLE]
+    own = [r for r in rows if not r.get("label") and r["status"] in USABLE]
+    pilco = [r for r in own if r["family"] == "pilco"]
+    rl = [r for r in own if r["family"] in RL_FAMILIES]
     common = {r["mdp"] for r in pilco} & {r["mdp"] for r in rl}
     result: dict[str, Any] = {
         "mdps": sorted(common),
@@ -150,11 +163,12 @@ def data_efficiency_ratio(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def build_summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Summary JSON (schema ``heli_suite/summary/v1``) from the run records."""
+    """Summary JSON (schema ``heli_suite/summary/v2``) from the run records; ``algos`` is keyed by
+    configuration (:func:`config_name`)."""
     rows = [compact_run(r) for r in records]
-    by_algo: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    by_config: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for row in rows:
-        by_algo[row["algo"]].append(row)
+        by_config[row["config"]].append(row)
     weak = {str(r["mdp"]): r["final_eval"] for r in rows if r["family"] == "weak" and r["final_eval"]}
     first = records[0] if records else {}
     return {
@@ -164,7 +178,7 @@ def build_summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "versions": first.get("versions"),
         "git": first.get("git"),
         "runs": rows,
-        "algos": {algo: group_stats(group) for algo, group in sorted(by_algo.items())},
+        "algos": {config: group_stats(group) for config, group in sorted(by_config.items())},
         "weak_baseline": weak,
         "data_efficiency": data_efficiency_ratio(rows),
     }
