@@ -26,8 +26,11 @@ if str(ROOT) not in sys.path:
 
 from benchmarks import heli_suite  # noqa: E402
 from benchmarks.suite import runners  # noqa: E402
-from benchmarks.suite.config import ALGOS, EVAL_SEED_OFFSET, eval_seeds  # noqa: E402
+from benchmarks.suite.config import ALGOS, EVAL_SEED_OFFSET, RunSpec, eval_seeds  # noqa: E402
 from benchmarks.suite.report import NOT_RUN, PUBLISHED_TABLE2, render_results  # noqa: E402
+from benchmarks.suite.resume import V2_FIELDS  # noqa: E402
+from benchmarks.suite.resume import run_key as resume_key  # noqa: E402
+from benchmarks.suite.skip import run_key  # noqa: E402
 from benchmarks.suite.summary import build_summary, data_efficiency_ratio  # noqa: E402
 from tests.support.records import fake_code_key  # noqa: E402
 
@@ -36,6 +39,10 @@ FLIGHT = 200
 RUN_KEYS = {
     "schema",
     "run_id",
+    "key",
+    "label",
+    "task",
+    "torch_threads",
     "algo",
     "family",
     "mdp",
@@ -92,7 +99,8 @@ def _record(out: Path, run_id: str) -> dict[str, Any]:
 
 def _check_record(record: dict[str, Any]) -> None:
     assert record["status"] == "ok", record.get("error")
-    assert RUN_KEYS <= set(record)
+    assert RUN_KEYS <= set(record) and record["schema"] == "heli_suite/run/v2"
+    assert record["key"] == run_key(RunSpec.from_dict(record["spec"]))
     assert EVAL_KEYS <= set(record["best_eval"])
     assert EVAL_KEYS <= set(record["final_eval"])
     assert record["final_eval"]["n_flights"] == 2
@@ -157,8 +165,10 @@ def test_summary_and_plots(sweep: Path) -> None:
 
 def test_report_marks_missing_cells_not_run(sweep: Path, tmp_path: Path) -> None:
     doc, images = tmp_path / "results.md", tmp_path / "images"
-    assert heli_suite.main(["report", "--out", str(sweep), "--doc", str(doc), "--images", str(images)]) == 0
+    argv = ["report", "--out", str(sweep), "--doc", str(doc), "--images", str(images)]
+    assert heli_suite.main([*argv, "--records", str(sweep)]) == 0
     text = doc.read_text()
+    assert f"from `{sweep}`" in text
     assert "-132.6" in text and "~10^5" in text  # published Table 2 / Table 3 cells
     assert NOT_RUN in text  # e.g. sac-tuned and ppo-tuned were not run
     assert (images / "heli_suite_learning_curves_mdp0.png").exists()
@@ -257,6 +267,9 @@ def test_pilco_tiny_budget_and_generalisation(tmp_path: Path) -> None:
     _check_record(record)
     assert record["model_path"] and (tmp_path / record["model_path"]).exists()
     assert record["total"]["episodes"] >= 1
+    pilco = record["pilco"]  # the flight log and its summary, as pilco_learn.py records it
+    assert len(pilco["flight_log"]) == len(pilco["flight_end_s"]) == record["total"]["trials"]
+    assert pilco["summary"]["flights"] == record["total"]["trials"] and pilco["kernel_workers"] >= 1
     rc = _generalise(tmp_path)
     assert rc == 0
 
@@ -532,7 +545,7 @@ def test_skip_existing_skips_only_complete_current_records(
     write("ppo-default", status="error")
     write("ppo-tuned", code={**key, "hash": "code-0"})  # made by other code: runs again
     write("weak", budget_steps=5)  # other settings: runs again
-    write("pilco-linear", out_dir="/elsewhere", resume=False)  # where it was written does not count
+    write("pilco-linear", out_dir="/elsewhere", resume=False, verbose=1)  # how it was run does not count
     args = heli_suite.build_parser().parse_args([*argv, "--skip-existing"])
     left = heli_suite.build_specs(args)
     assert [s.algo for s in left] == ["sac-tuned", "ppo-default", "ppo-tuned", "weak"]
@@ -548,3 +561,86 @@ def test_records_carry_the_suite_code_key(monkeypatch: pytest.MonkeyPatch, tmp_p
     record = runners.build_record(spec, None, "boom", "now")
     assert record["code"]["hash"] == "code-1"
     assert set(record["code"]["trees"]) == {"sb3_pilco", "heli_gym", *runners.CODE_FILES}
+
+
+def test_report_and_summary_read_the_records_folders(tmp_path: Path, sweep: Path) -> None:
+    """The tables come from the records of every folder given (a suite ``--out`` or a folder of records),
+    not from a ``summary.json`` found there."""
+    extra = tmp_path / "records"
+    extra.mkdir()
+    record = _record(sweep, "weak_mdp0_seed0")
+    (extra / "weak_mdp5_seed0.json").write_text(json.dumps({**record, "run_id": "weak_mdp5_seed0", "mdp": 5}))
+    (extra / "weak_mdp0_seed0.json").write_text(json.dumps({**record, "status": "error"}))  # the first wins
+    out = tmp_path / "out"
+    (out).mkdir()
+    (out / "summary.json").write_text(json.dumps({"hand": "made"}))
+    doc, images = tmp_path / "results.md", tmp_path / "images"
+    argv = ["report", "--out", str(out), "--doc", str(doc), "--images", str(images)]
+    assert heli_suite.main([*argv, "--records", str(sweep), str(extra)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["schema"] == "heli_suite/summary/v2" and summary["sources"] == [str(sweep), str(extra)]
+    weak = {r["run_id"]: r["status"] for r in summary["runs"] if r["algo"] == "weak"}
+    assert weak == {"weak_mdp0_seed0": "ok", "weak_mdp5_seed0": "ok"}
+    assert set(summary["weak_baseline"]) == {"0", "5"}
+    default = heli_suite.record_folders(heli_suite.build_parser().parse_args(["report", "--out", str(out)]))
+    assert default == [out, heli_suite.COMMITTED_RECORDS]
+
+
+def test_labelled_configurations_have_rows_of_their_own() -> None:
+    base = _row("pilco-linear", 0, 1000, 1000)
+    labelled = {**_row("pilco-linear", 0, 50, 1000), "label": "defaults", "config": "pilco-linear/defaults"}
+    rows = [base, labelled, _row("sac-tuned", 0, 50_000, 10**5)]
+    assert data_efficiency_ratio(rows)["pilco_median_steps"] == 1000  # the suite's protocol only
+    summary = build_summary([])
+    summary["runs"] = rows
+    summary["algos"] = {"pilco-linear": {}, "pilco-linear/defaults": {}}
+    from benchmarks.suite.report import _runs_of
+
+    assert _runs_of(summary, "pilco-linear") == [base]
+
+
+def test_sampled_tasks_labels_and_the_stop_rule_reach_the_specs(tmp_path: Path) -> None:
+    argv = ["run", "--out", str(tmp_path), "--algos", "pilco-linear", "sac-default", "--mdps"]
+    argv += ["--sampled-tasks", "4", "--only-sampled", "3", "--label", "wind", "--max-trials", "9"]
+    argv += ["--extra-trials", "2", "--stop-on-success", "all"]
+    specs = heli_suite.build_specs(heli_suite.build_parser().parse_args(argv))
+    assert [s.run_id for s in specs] == [
+        "pilco-linear_wind_sampled3_seed0",
+        "sac-default_wind_sampled3_seed0",
+    ]
+    spec = specs[0]
+    assert (
+        spec.mdp == 0
+        and spec.wind_params is not None
+        and spec.gym_kwargs["wind_params"] == list(spec.wind_params)
+    )
+    assert (spec.max_trials, spec.extra_trials, spec.stop_on_success) == (9, 2, True)
+    assert runners.stop_rule(spec).max_trials == 9
+    plain = heli_suite.build_specs(heli_suite.build_parser().parse_args(["run", "--out", str(tmp_path)]))[0]
+    assert plain.run_id == f"{plain.algo}_mdp0_seed0" and plain.gym_kwargs == {}
+
+
+def test_the_settings_hash_tells_configurations_apart() -> None:
+    spec = RunSpec("pilco-linear", 0, 0, 100, 0, 1, 1, "/a", label="x")
+    same = RunSpec("pilco-linear", 0, 0, 100, 0, 1, 1, "/b", label="x", verbose=2, checkpoint_dir="/c")
+    assert run_key(spec) == run_key(same)
+    for other in (
+        RunSpec("pilco-linear", 0, 0, 100, 0, 1, 1, "/a", label="x", extra_kwargs={"horizon": 4}),
+        RunSpec("pilco-linear", 0, 0, 100, 0, 1, 1, "/a", label="x", extra_trials=1),
+        RunSpec("pilco-linear", 0, 0, 100, 0, 1, 1, "/a", label="x", wind_params=(1.0,) * 8),
+    ):
+        assert run_key(other)["settings_hash"] != run_key(spec)["settings_hash"]
+    # a v1 record's spec (no v2 fields) has the key of today's spec with their defaults
+    v1 = {
+        k: v
+        for k, v in RunSpec("sac-tuned", 0, 0, 100, 10, 1, 1, "/a").to_dict().items()
+        if k not in V2_FIELDS
+    }
+    assert run_key(RunSpec.from_dict(v1)) == run_key(RunSpec("sac-tuned", 0, 0, 100, 10, 1, 1, "/z"))
+
+
+def test_a_resume_state_saved_before_the_v2_fields_stays_usable() -> None:
+    spec = RunSpec("sac-default", 0, 0, 500, 100, 1, 1, "/a")
+    key = resume_key(spec, {})
+    assert not set(V2_FIELDS) & set(key)  # the key of a v1 state: the same hash
+    assert resume_key(RunSpec("sac-default", 0, 0, 500, 100, 1, 1, "/a", label="l"), {})["label"] == "l"
