@@ -1,10 +1,10 @@
 """PILCO learning benchmark on HeliCompetition-v0: flights, experience and wall time to the first full flight.
 
 A thin entry point of the benchmark suite (``benchmarks/suite/``): each (task, seed) becomes a suite
-``RunSpec`` of ``pilco-linear`` (``PILCO("LinearPolicy", ...)``; ``"MlpPolicy"`` is the same class) with the
-library defaults (no prior knowledge) unless ``--set KEY=JSON`` overrides a setting, run by the suite's
-runner (``runners.run_one``) and recorded as a suite record (schema ``heli_suite/run/v2``,
-``benchmarks/README.md``)::
+``RunSpec`` of ``pilco-linear`` run as a user runs it, ``PILCO("MlpPolicy", ...)`` (the same class as
+``"LinearPolicy"``), with the library defaults (no prior knowledge) unless ``--set KEY=JSON`` overrides a
+setting, run by the suite's runner (``runners.run_one``) and recorded as a suite record (schema
+``heli_suite/run/v2``, ``benchmarks/README.md``)::
 
     python benchmarks/pilco_learn.py --mdps 0 4 9 --seeds 0 --out benchmarks/results/pilco_learn_runs
     python benchmarks/pilco_learn.py --sampled-tasks 5 --seeds 0 --out ...   # tasks by sample_wind_params
@@ -41,8 +41,9 @@ from benchmarks.suite.records import clean_revision, code_key  # noqa: E402
 from benchmarks.suite.skip import is_complete  # noqa: E402
 from benchmarks.suite.tasks import Task, select_tasks  # noqa: E402
 
-#: The suite algorithm of every run: PILCO with its default (linear) policy.
+#: The suite algorithm of every run: PILCO with its default (linear) policy, named as users name it.
 ALGO = "pilco-linear"
+POLICY = "MlpPolicy"
 #: Step budget of a run: none in practice; the stop rule ends it.
 BUDGET_STEPS = 10**9
 
@@ -70,7 +71,7 @@ def build_spec(task: Task, seed: int, overrides: dict[str, Any], args: argparse.
         eval_episodes=0,
         curve_episodes=0,
         out_dir=str(args.out),
-        extra_kwargs=overrides,
+        extra_kwargs={"policy": POLICY, **overrides},
         stop_on_success=True,
         torch_threads=0,
         task=task.name,

@@ -193,7 +193,7 @@ def test_the_entry_point_builds_suite_specs_and_writes_suite_records(
     ]
     spec = fake_runs[2]
     assert spec.wind_params is not None and len(spec.wind_params) == 8 and spec.gym_kwargs["wind_params"]
-    assert spec.extra_kwargs == {"horizon": 40, "cost": "saturating"}
+    assert spec.extra_kwargs == {"policy": "MlpPolicy", "horizon": 40, "cost": "saturating"}
     assert (spec.stop_on_success, spec.extra_trials, spec.max_trials) == (True, 2, 7)
     assert (spec.eval_episodes, spec.curve_episodes, spec.torch_threads) == (0, 0, 0)
     assert spec.checkpoint_dir == str(tmp_path / "ck" / "known-cost" / "sampled1" / "seed0")
