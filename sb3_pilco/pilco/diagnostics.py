@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import torch
 
+from sb3_pilco.common.memory import resident_mb
 from sb3_pilco.pilco import planning
 
 if TYPE_CHECKING:
@@ -46,6 +47,7 @@ FLIGHT_LOG_KEYS = (
     "policy_opt_s",  # wall time of its optimisation (0 on re-flights)
     "policy_opt_evals",  # evaluations of J + ∇J in its optimisation (0 on re-flights)
     "flight_s",  # wall time of the flight itself
+    "rss_mb",  # the process's resident set size (MiB) right after the flight (common.memory.resident_mb)
 )
 
 
@@ -138,6 +140,7 @@ def flight_record(
         "policy_opt_s": float(phase.policy_opt_s),
         "policy_opt_evals": float(phase.policy_opt_evals),
         "flight_s": float(flight.wall_s),
+        "rss_mb": resident_mb(),  # last: after everything the record itself computed
     }
     assert tuple(record) == FLIGHT_LOG_KEYS
     return record

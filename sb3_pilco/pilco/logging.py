@@ -96,12 +96,20 @@ def _tensorboard_active(logger: Logger) -> bool:
 
 
 def record_trial(
-    algo: PILCO, flight: Flight, real_cost: np.ndarray, nlpd: np.ndarray | None, *, n_flights: int, added: int
+    algo: PILCO,
+    flight: Flight,
+    real_cost: np.ndarray,
+    nlpd: np.ndarray | None,
+    *,
+    n_flights: int,
+    added: int,
+    rss_mb: float,
 ) -> None:
     """``rollout/*`` keys of the accepted flight of an iteration, and the two diagnostic figures.
 
     :param real_cost: ``(T,)`` cost of each observed state of the flight, with the cost planning predicts.
     :param nlpd: ``(T,)`` NLPD of each transition under the dynamics GP, or None.
+    :param rss_mb: the process's resident set size (MiB) after the flight, as its ``flight_log`` entry has it.
     """
     logger = algo.logger
     padded = cost_over_horizon(real_cost, algo.last_horizon)
@@ -116,6 +124,7 @@ def record_trial(
         logger.record("rollout/experience_s", float(algo.num_timesteps * dt))
     logger.record("train/added_transitions", float(added))
     logger.record("time/flight_s", float(flight.wall_s))
+    logger.record("time/rss_mb", float(rss_mb))
     if nlpd is not None and nlpd.size:
         logger.record("train/nlpd_mean", float(np.mean(nlpd)))
     if algo.log_figures and _tensorboard_active(logger) and flight.length:

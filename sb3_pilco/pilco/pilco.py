@@ -538,7 +538,9 @@ class PILCO(BaseAlgorithm):
                 callback.on_rollout_end()
             if accepted:
                 break
-        pilco_logging.record_trial(self, flight, real_cost, nlpd, n_flights=n_flights, added=added)
+        pilco_logging.record_trial(
+            self, flight, real_cost, nlpd, n_flights=n_flights, added=added, rss_mb=record["rss_mb"]
+        )
         return not flight.stopped
 
     # SB3 hooks

@@ -28,7 +28,8 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 SETTINGS = dict(max_horizon=6)  # the horizon grows 3, 4, 5, 6: the schedule shows over a few trials
 RANDOM = TINY_PILCO["n_initial_transitions"]  # 20 < EPISODE: one unfinished random episode
 ADDED = TINY_PILCO["max_new_transitions"]  # 20 of the EPISODE transitions of each trial
-TIMINGS = ("model_fit_s", "policy_opt_s", "flight_s")
+#: measured, not learned: the wall times and the memory (two runs of the same seed differ only in these)
+TIMINGS = ("model_fit_s", "policy_opt_s", "flight_s", "rss_mb")
 
 CHILD = f"""
 import sys

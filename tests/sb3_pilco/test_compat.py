@@ -74,3 +74,18 @@ def test_a_zip_with_the_old_name_checkpoint_keeps_its_value(tmp_path: Path, valu
     assert data is not None and data["checkpoint"] is value and "gradient_checkpointing" not in data
     loaded = PILCO.load(tmp_path / "old.zip", env=pendulum())  # construction defaults to off
     assert loaded.gradient_checkpointing is value and "checkpoint" not in loaded.__dict__
+
+
+def test_a_flight_log_of_before_rss_mb_loads_and_learns_on(tmp_path: Path) -> None:
+    """Entries of zips written before ``rss_mb`` stay as they were; the trials after loading have it."""
+    from tests.support.pilco_envs import EPISODE, TINY_PILCO, pendulum, tiny_pilco
+
+    model = PILCO("LinearPolicy", pendulum(), **tiny_pilco())
+    model.learn(total_timesteps=TINY_PILCO["n_initial_transitions"] + EPISODE)
+    for entry in model.flight_log:
+        del entry["rss_mb"]
+    model.save(tmp_path / "old.zip")
+    loaded = PILCO.load(tmp_path / "old.zip", env=pendulum())
+    loaded.learn(total_timesteps=EPISODE, reset_num_timesteps=False)  # logs the new trial's time/rss_mb
+    assert len(loaded.flight_log) == 2
+    assert "rss_mb" not in loaded.flight_log[0] and loaded.flight_log[-1]["rss_mb"] > 0

@@ -41,6 +41,7 @@ PILCO_SCALARS = {
     "time/model_fit_s",
     "time/policy_opt_s",
     "time/flight_s",
+    "time/rss_mb",
     "time/fps",
 }
 PILCO_FIGURES = {"pilco/cost_along_traj", "pilco/nlpd_along_traj"}
@@ -114,6 +115,8 @@ def test_scalar_types_and_key_lengths():
             if not isinstance(value, Figure):
                 assert type(value) is float, f"{key} is {type(value).__name__}, not a Python float"
     assert {"train/gp_snr_d0", "rollout/trials", "train/predicted_cost"} <= keys
+    # the memory after the trial: one reading, the same in the logger and in the flight log
+    assert writer.records[-1]["time/rss_mb"] == model.flight_log[-1]["rss_mb"] > 0
 
 
 def test_all_output_formats(tmp_path):
