@@ -18,13 +18,16 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from benchmarks.suite import convert
-from benchmarks.suite.records import load_records
-from heli_gym import FULL_FLIGHT_STEPS
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: the repository's benchmarks
+
+from benchmarks.suite import convert  # noqa: E402
+from benchmarks.suite.records import load_records  # noqa: E402
+from heli_gym import FULL_FLIGHT_STEPS  # noqa: E402
 
 
 def _records_at(path: Path) -> list[dict[str, Any]]:

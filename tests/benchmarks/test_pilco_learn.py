@@ -4,6 +4,9 @@ and ``pilco_learn_table.py`` (tables from suite records)."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -345,3 +348,21 @@ def test_records_refuse_a_dirty_tree(monkeypatch: pytest.MonkeyPatch) -> None:
     assert records.clean_revision(parser, allow_dirty=True) == {"commit": "abc", "dirty": True}
     monkeypatch.setattr(records, "git_revision", lambda: {"commit": "abc", "dirty": False})
     assert records.clean_revision(parser, allow_dirty=False)["commit"] == "abc"
+
+
+@pytest.mark.parametrize(
+    "script", ["pilco_learn.py", "pilco_learn_table.py", "memory_run.py", "float_paths.py"]
+)
+def test_the_scripts_run_as_scripts_from_any_folder(tmp_path: Path, script: str) -> None:
+    """``python benchmarks/<script> --help`` from another folder finds the ``benchmarks`` package."""
+    root = Path(__file__).resolve().parents[2]
+    result = subprocess.run(
+        [sys.executable, str(root / "benchmarks" / script), "--help"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=False,
+        env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "usage:" in result.stdout
