@@ -8,6 +8,7 @@ folder: its ``runs/``), or an old ``pilco_learn/run/v1`` file, converted as it i
     python benchmarks/pilco_learn_table.py benchmarks/results/pilco_learn_runs
     python benchmarks/pilco_learn_table.py --label defaults --max-flights 10 FOLDER_OR_FILE ...
     python benchmarks/pilco_learn_table.py --update-doc docs/modules/pilco.md FOLDER_OR_FILE ...
+    python benchmarks/pilco_learn_table.py --update-doc docs/modules/pilco.md --block new-defaults-table ...
 
 A run *meets* the flight target when its first 6000-step flight came at trial ``--max-flights`` (10) or
 earlier; a run that stopped without one shows the longest flight it flew.
@@ -125,16 +126,20 @@ def target_lines(runs: Sequence[dict[str, Any]], max_flights: int) -> list[str]:
     ]
 
 
-BEGIN, END = "<!-- pilco-learn-table -->", "<!-- /pilco-learn-table -->"
+#: the name of the default block: ``<!-- pilco-learn-table -->`` ... ``<!-- /pilco-learn-table -->``
+BLOCK = "pilco-learn-table"
+BEGIN, END = f"<!-- {BLOCK} -->", f"<!-- /{BLOCK} -->"
 
 
-def update_doc(path: Path, text: str) -> None:
-    """Replace the block between the ``BEGIN`` and ``END`` markers of the Markdown file ``path``."""
+def update_doc(path: Path, text: str, block: str = BLOCK) -> None:
+    """Replace the block between the ``<!-- block -->`` and ``<!-- /block -->`` markers of the Markdown file
+    ``path``."""
+    begin, end = f"<!-- {block} -->", f"<!-- /{block} -->"
     doc = path.read_text()
-    start, stop = doc.find(BEGIN), doc.find(END)
+    start, stop = doc.find(begin), doc.find(end)
     if start < 0 or stop < start:
-        raise ValueError(f"{path} has no {BEGIN} ... {END} block")
-    path.write_text(doc[: start + len(BEGIN)] + "\n" + text + "\n" + doc[stop:])
+        raise ValueError(f"{path} has no {begin} ... {end} block")
+    path.write_text(doc[: start + len(begin)] + "\n" + text + "\n" + doc[stop:])
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -147,13 +152,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--update-doc", type=Path, default=None, help="write the tables into this Markdown file"
     )
+    parser.add_argument("--block", default=BLOCK, help="with --update-doc: the name of the marked block")
     args = parser.parse_args(argv)
     runs = load_runs(args.files, args.label)
     if not runs:
         parser.error("no complete run records in these files")
     text = "\n".join([*run_rows(runs), "", *target_lines(runs, args.max_flights)])
     if args.update_doc is not None:
-        update_doc(args.update_doc, text)
+        update_doc(args.update_doc, text, args.block)
     else:
         print(text)
     return 0

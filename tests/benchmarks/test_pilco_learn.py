@@ -336,6 +336,14 @@ def test_the_doc_block_is_replaced_and_the_rest_kept(tmp_path: Path) -> None:
         pilco_learn_table.update_doc(doc, "x")
 
 
+def test_a_named_block_is_replaced_and_the_default_one_kept(tmp_path: Path) -> None:
+    doc = tmp_path / "page.md"
+    default = f"{pilco_learn_table.BEGIN}\nold\n{pilco_learn_table.END}"
+    doc.write_text(f"{default}\n<!-- other -->\nx\n<!-- /other -->\n")
+    pilco_learn_table.update_doc(doc, "| other |", block="other")
+    assert doc.read_text() == f"{default}\n<!-- other -->\n| other |\n<!-- /other -->\n"
+
+
 def test_records_refuse_a_dirty_tree(monkeypatch: pytest.MonkeyPatch) -> None:
     import argparse
 
