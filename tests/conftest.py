@@ -10,8 +10,11 @@ import random
 # and with them the order of their sums, by the CPU: the same seed learned other flights on two x86 machines.
 # MKL's conditional numerical reproducibility (``MKL_CBWR``, its AVX2 branch, STRICT: whatever the alignment)
 # and torch's AVX2 kernels give the same bits on every CPU with AVX2 (docs/modules/pilco.md, *Reproducibility
-# across machines*). A value set outside the tests is kept.
+# across machines*). MKL's reproducible results also depend on its own thread count, which differs between
+# the main thread and the kernel workers of ``n_threads`` unless it is fixed, so MKL runs one thread (the
+# kernel workers are PILCO's parallelism). A value set outside the tests is kept.
 os.environ.setdefault("MKL_CBWR", "AVX2,STRICT")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
 os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")
 
 import numpy as np  # noqa: E402

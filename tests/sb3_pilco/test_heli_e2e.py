@@ -63,8 +63,8 @@ class StopAfterTrials(BaseCallback):
 
 #: the first three flights of ``PILCO("MlpPolicy", MDP 0, seed=0)`` with the defaults since 52d84f1 (the
 #: preconditioned search, stall (10, 1e-3)), on the float code path that ``tests/conftest.py`` fixes
-#: (``MKL_CBWR=AVX2,STRICT``, torch's AVX2 kernels). Without it the same seed learns other flights on other
-#: CPUs (docs/modules/pilco.md, *Reproducibility across machines*).
+#: (``MKL_CBWR=AVX2,STRICT`` with one MKL thread, torch's AVX2 kernels). Without it the same seed learns
+#: other flights on other CPUs (docs/modules/pilco.md, *Reproducibility across machines*).
 RECORDED_FIRST_FLIGHTS = [8, 26, 11]
 
 
