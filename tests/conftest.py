@@ -1,20 +1,16 @@
-"""Shared pytest configuration: one float code path on every x86 CPU, and seeded Python, numpy, torch."""
+"""Shared pytest configuration: torch's AVX2 kernels, and seeded Python, numpy, torch."""
 
 from __future__ import annotations
 
 import os
 import random
 
-# Before torch loads MKL and picks its kernels. Some tests pin what a seeded run learns, to the step; learning
-# is chaotic, so a last-bit change in a float64 sum changes the flights. MKL and torch choose their kernels,
-# and with them the order of their sums, by the CPU: the same seed learned other flights on two x86 machines.
-# MKL's conditional numerical reproducibility (``MKL_CBWR``, its AVX2 branch, STRICT: whatever the alignment)
-# and torch's AVX2 kernels give the same bits on every CPU with AVX2 (docs/modules/pilco.md, *Reproducibility
-# across machines*). MKL's reproducible results also depend on its own thread count, which differs between
-# the main thread and the kernel workers of ``n_threads`` unless it is fixed, so MKL runs one thread (the
-# kernel workers are PILCO's parallelism). A value set outside the tests is kept.
-os.environ.setdefault("MKL_CBWR", "AVX2,STRICT")
-os.environ.setdefault("MKL_NUM_THREADS", "1")
+# Before torch picks its kernels. Some tests pin what a seeded run learns, to the step; learning is chaotic,
+# so a last-bit change in a float64 sum changes the flights, and torch chooses its vector kernels (and so the
+# order of their sums) by the CPU: AVX2 ones wherever they run, as on the machines the pins were made on.
+# MKL's reproducible mode (MKL_CBWR) is not set: its results depend on MKL's thread count, which tests and
+# PILCO's kernel workers change (docs/modules/pilco.md, *Reproducibility across machines*). A value set
+# outside the tests is kept.
 os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")
 
 import numpy as np  # noqa: E402

@@ -5,8 +5,8 @@ budgets: at most 2 trials, a 30-step GIF flight) from an empty working folder, w
 into ``tmp_path``. The tests check the files it writes and the summary it prints; each takes about 10 s.
 
 The run is seeded (MDP 0, seed 0) and PILCO gives the same result for the same seed on the same float code
-path (``tests/sb3_pilco/test_deterministic.py``; ``tests/conftest.py`` fixes the path on every AVX2 CPU, and
-the subprocess inherits it), so the outcome is pinned, not bounded: a change of PILCO's
+path (``tests/sb3_pilco/test_deterministic.py``; ``tests/conftest.py`` sets torch's AVX2 kernels, and the
+subprocess inherits it), so the outcome is pinned, not bounded: a change of PILCO's
 defaults, of the smoke budget or of the simulator shows up here. ``demo.py`` is ``fly_helicopter.py`` with
 ``max_trials=10``, which the smoke test caps at 2, so both scripts give this same outcome.
 """
@@ -30,13 +30,13 @@ SMOKE_RANDOM_STEPS = 30  # the smoke budget's n_initial_transitions, flown with 
 GIF_STRIDE, GIF_SIZE = 20, 240  # fly_helicopter.Args defaults: one frame every 20 steps, 240 x 240 pixels
 GIF_SEED_OFFSET = 1000  # the GIF flight's env seed is the run's seed + 1000 (fly_helicopter.fly_and_render)
 CONTROL_PERIOD_S = 0.1
-#: the smoke run's outcome with the defaults since 52d84f1 (the preconditioned search, stall (10, 1e-3)), on
-#: the float path that ``tests/conftest.py`` fixes: both trials crash (after 7 and 18 steps), so no full
-#: flight, and the GIF flight of the final policy crashes after 18 steps
-SMOKE_TRIAL_LENGTHS = [7, 18]
-SMOKE_LAST_RETURN = -10461337.132008478
+#: the smoke run's outcome with the defaults since 52d84f1 (the preconditioned search, stall (10, 1e-3)), with
+#: torch's AVX2 kernels (``tests/conftest.py``) on this project's AVX2 VM: both trials crash (after 7 and 20
+#: steps), so no full flight, and the GIF flight of the final policy crashes after 18 steps
+SMOKE_TRIAL_LENGTHS = [7, 20]
+SMOKE_LAST_RETURN = -10457968.461763963
 SMOKE_GIF_FLIGHT_STEPS = 18
-SMOKE_GIF_FLIGHT_RETURN = -10461342.62815251
+SMOKE_GIF_FLIGHT_RETURN = -10461401.150643632
 #: relative tolerance of the pinned returns: float64 sums of rewards of order 1e7, which another CPU or BLAS
 #: may round differently; a crash one step earlier or later moves a return by the crash penalty per step,
 #: P ≈ 1749 (spec §6), i.e. by 1.7e-4 relative

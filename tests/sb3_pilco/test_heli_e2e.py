@@ -62,17 +62,19 @@ class StopAfterTrials(BaseCallback):
 
 
 #: the first three flights of ``PILCO("MlpPolicy", MDP 0, seed=0)`` with the defaults since 52d84f1 (the
-#: preconditioned search, stall (10, 1e-3)), on the float code path that ``tests/conftest.py`` fixes
-#: (``MKL_CBWR=AVX2,STRICT`` with one MKL thread, torch's AVX2 kernels). Without it the same seed learns
-#: other flights on other CPUs (docs/modules/pilco.md, *Reproducibility across machines*).
-RECORDED_FIRST_FLIGHTS = [8, 26, 11]
+#: preconditioned search, stall (10, 1e-3)) on this project's AMD EPYC VM with AVX2, as the committed
+#: records of that machine have them (``benchmarks/results/float_paths/amd_epyc_avx2.json``, the library's
+#: own path; ``benchmarks/results/pilco_learn/defaults_alone_mdp0_seed0.json``). On another CPU MKL may sum
+#: in another order and the same seed learn other flights (docs/modules/pilco.md, *Reproducibility across
+#: machines*).
+RECORDED_FIRST_FLIGHTS = [8, 26, 12]
 
 
 def test_the_user_story_with_the_real_defaults():
     """``PILCO("MlpPolicy", env, seed=0).learn(...)`` on MDP 0, unchanged defaults, three trials.
 
-    What is learned does not depend on the threads (``n_threads``, ``test_deterministic.py``), and the tests
-    fix the float code path, so the flights are pinned to the step. Random actions crash in about 3 steps;
+    What is learned does not depend on the threads (``n_threads``, ``test_deterministic.py``), so the flights
+    are those of the committed records to the step. Random actions crash in about 3 steps;
     the learned flights are longer from the first.
     """
     random_mean = random_flight_lengths().mean()
