@@ -54,6 +54,15 @@ def _torch_cpu_capability() -> str | None:
     return str(torch.backends.cpu.get_cpu_capability())
 
 
+def _float_path() -> str | None:
+    """``sb3_pilco.common.float_path.float_path_fingerprint()``: which float64 kernels this process runs."""
+    try:
+        from sb3_pilco.common.float_path import float_path_fingerprint
+    except ImportError:
+        return None
+    return float_path_fingerprint()
+
+
 def machine_info() -> dict[str, Any]:
     """Where the run happened: OS, CPU model, vector instruction sets and count, Python, the thread settings.
 
@@ -68,6 +77,8 @@ def machine_info() -> dict[str, Any]:
         "cpu_flags": _cpu_flags(),
         "torch_cpu_capability": _torch_cpu_capability(),
         "mkl_cbwr": os.environ.get("MKL_CBWR"),
+        # equal fingerprints: the same sampled float64 kernels (where seeded flights can repeat)
+        "float_path": _float_path(),
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),

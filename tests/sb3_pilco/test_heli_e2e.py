@@ -17,6 +17,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 import heli_gym  # noqa: F401 (registers HeliCompetition-v0)
 from sb3_pilco import PILCO, StopTrainingOnFlightLength
+from tests.support.float_path import require_recorded_float_path
 
 pytestmark = pytest.mark.filterwarnings("ignore::sb3_pilco.common.warnings.PILCOWarning")
 
@@ -61,32 +62,55 @@ class StopAfterTrials(BaseCallback):
         return self.trials < self.n
 
 
-#: the first three flights of ``PILCO("MlpPolicy", MDP 0, seed=0)`` with the defaults since 52d84f1 (the
-#: preconditioned search, stall (10, 1e-3)) on this project's AMD EPYC VM with AVX2, as the committed
-#: records of that machine have them (``benchmarks/results/float_paths/amd_epyc_avx2.json``, the library's
-#: own path; ``benchmarks/results/pilco_learn/defaults_alone_mdp0_seed0.json``). On another CPU MKL may sum
-#: in another order and the same seed learn other flights (docs/modules/pilco.md, *Reproducibility across
-#: machines*).
+#: what the first trial of ``PILCO("MlpPolicy", MDP 0, seed=0)`` with the defaults since 52d84f1 (the
+#: preconditioned search, stall (10, 1e-3)) is on every float path of
+#: ``benchmarks/results/float_paths/amd_epyc_avx2.json`` (four MKL settings): an 8-step flight after an
+#: optimisation of 38 evaluations, whose predicted J was -3.2308083 to -3.2308099 (a spread of 5e-7 relative)
+FIRST_FLIGHT, FIRST_OPT_EVALS, FIRST_PREDICTED_J, FIRST_J_RTOL = 8, 38, -3.230809, 1e-5
+#: the first three flights on this project's AVX2 VM (``tests.support.float_path.RECORDED_FLOAT_PATH``), as
+#: its committed records have them (the float_paths record's library row;
+#: ``benchmarks/results/pilco_learn/defaults_alone_mdp0_seed0.json``). From the second optimisation on each
+#: float path learns its own flights (docs/modules/pilco.md, *Reproducibility across machines*).
 RECORDED_FIRST_FLIGHTS = [8, 26, 12]
 
 
-def test_the_user_story_with_the_real_defaults():
-    """``PILCO("MlpPolicy", env, seed=0).learn(...)`` on MDP 0, unchanged defaults, three trials.
-
-    What is learned does not depend on the threads (``n_threads``, ``test_deterministic.py``), so the flights
-    are those of the committed records to the step. Random actions crash in about 3 steps;
-    the learned flights are longer from the first.
-    """
-    random_mean = random_flight_lengths().mean()
-    assert 2.0 < random_mean < 5.0  # "crash in about 3 steps"
+@pytest.fixture(scope="module")
+def three_trials() -> tuple[PILCO, list[int]]:
+    """``PILCO("MlpPolicy", env, seed=0).learn(...)`` on MDP 0, the defaults, stopped after three trials."""
     lengths = TrialLengths()
     model = PILCO("MlpPolicy", gym.make("heli_gym:HeliCompetition-v0", mdp=0), seed=0)
     assert model.uses_reward_model and model.cost_transform == "pessimistic"
     model.learn(10**9, callback=[lengths, StopAfterTrials(3)])
-    assert [int(entry["length"]) for entry in model.flight_log] == lengths.lengths
-    assert lengths.lengths == RECORDED_FIRST_FLIGHTS
-    assert min(lengths.lengths) > random_mean
+    return model, lengths.lengths
+
+
+def test_the_user_story_with_the_real_defaults(three_trials):
+    """``PILCO("MlpPolicy", env, seed=0).learn(...)`` on MDP 0, unchanged defaults, three trials.
+
+    Random actions crash in about 3 steps; the learned flights are longer from the first. The first trial is
+    the same on every float path, to the step and to 1e-5 in its predicted ``J``.
+    """
+    random_mean = random_flight_lengths().mean()
+    assert 2.0 < random_mean < 5.0  # "crash in about 3 steps"
+    model, lengths = three_trials
+    assert [int(entry["length"]) for entry in model.flight_log] == lengths
+    assert len(lengths) == 3 and min(lengths) > random_mean
     assert [int(entry["horizon"]) for entry in model.flight_log] == [5, 15, 25]
+    first = model.flight_log[0]
+    assert lengths[0] == FIRST_FLIGHT
+    assert int(first["policy_opt_evals"]) == FIRST_OPT_EVALS
+    assert first["predicted_cost"] == pytest.approx(FIRST_PREDICTED_J, rel=FIRST_J_RTOL)
+
+
+def test_the_flights_of_the_recorded_float_path(three_trials):
+    """The three flights to the step, where the float path is the one they were recorded on.
+
+    What is learned does not depend on the threads (``n_threads``, ``test_deterministic.py``), so on that
+    path the flights are those of the committed records.
+    """
+    require_recorded_float_path("the first three flights of MDP 0 seed 0")
+    _, lengths = three_trials
+    assert lengths == RECORDED_FIRST_FLIGHTS
 
 
 @pytest.mark.expensive
