@@ -11,8 +11,10 @@ The env is ``examples/CartPoleSwingUp-v0`` (``examples/envs/cartpole_swingup.py`
 * the nonlinear ``"RBFPolicy"`` with ``nc = 10`` basis functions (a linear policy cannot swing up);
 * the planning horizon fixed at ``H = ceil(T / dt) = 40`` steps (``T = 4`` s, ``dt = 0.1`` s), the episode;
 * ``J = 1`` random episode of ``H`` steps first (``n_initial_transitions = 40``);
-* ``opt.length = 150``: 150 L-BFGS iterations per policy optimisation; ``dynmodel.induce``: 300 inducing
-  inputs once the data outgrow 300 transitions;
+* ``opt.length = 150``: 150 L-BFGS iterations per policy optimisation, all of them
+  (``policy_opt_stall=None``: pilco-matlab's ``minimize`` has no stall rule, and PILCO's default rule, tuned
+  on the helicopter, ended the swing-up's optimisations after 11–46 evaluations on plateaus of ``J``);
+  ``dynmodel.induce``: 300 inducing inputs once the data outgrow 300 transitions;
 * ``plant.noise``: observation noise of std 0.01 on every entry (the reward uses the true state);
 * ``N = 15``: at most 15 trials;
 * the known cost of ``loss_cp.m`` (``--cost saturating``, the default, as pilco-matlab uses it): the
@@ -173,6 +175,7 @@ class Args:
             max_horizon=horizon,
             cost=self.cost,
             policy_opt_iters=self.policy_opt_iters,
+            policy_opt_stall=None,  # minimize.m runs the whole opt.length budget: no stall rule
             n_inducing=300,  # settings_cp.m dynmodel.induce = zeros(300, 0, 1)
             policy_kwargs=dict(controller_kwargs=dict(n_basis=10)),  # settings_cp.m nc = 10
             n_threads=self.n_threads if self.n_threads == "auto" else int(self.n_threads),

@@ -171,6 +171,7 @@ def test_cartpole_settings_are_settings_cp():
     assert kwargs["n_initial_transitions"] == 40  # J = 1 random episode
     assert kwargs["policy_kwargs"] == {"controller_kwargs": {"n_basis": 10}}  # nc = 10
     assert kwargs["policy_opt_iters"] == 150 and kwargs["n_inducing"] == 300
+    assert kwargs["policy_opt_stall"] is None  # minimize.m spends the whole budget
     assert args.observation_noise_std == 0.01 and args.trial_cap == 15
     assert cartpole_swingup.Args(cost="reward_model").pilco_kwargs()["cost"] == "reward_model"
 
