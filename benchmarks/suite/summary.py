@@ -77,7 +77,10 @@ def compact_run(record: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _stats(values: Sequence[float]) -> dict[str, float] | None:
+def _stats(values: Sequence[float | None]) -> dict[str, float] | None:
+    """Median, min, max and count of the known values (a converted ``pilco_learn/run/v1`` record does not
+    know its episodes: ``None``)."""
+    values = [v for v in values if v is not None]
     if not values:
         return None
     return {
