@@ -6,8 +6,9 @@ Subcommands (``python benchmarks/heli_suite.py SUBCOMMAND --help``):
 * ``run``: the sweep (algorithms × MDPs × seeds), one JSON per run, then ``summary.json`` and the figures.
 * ``summarize``: rebuild ``summary.json`` and the figures from the run records (``--records`` folders).
 * ``generalise``: fly the saved policies of the runs on all MDPs (heatmap, fraction surviving ≥ 80% of tasks).
-* ``report``: write ``docs/results.md`` (Tables 2 and 3 beside the published numbers) and copy the figures,
-  all built from the run records (``--records``; default ``--out`` and ``benchmarks/results/suite/records``).
+* ``report``: write ``docs/results.md`` (ours beside the published Tables 2 and 3) and copy the figures, all
+  built from the run records (``--records``; default ``--out`` and :data:`COMMITTED_RECORDS`), PILCO's
+  current defaults chosen by their settings (``benchmarks/suite/selection.py``).
 
 See ``benchmarks/README.md`` for the output layout and the JSON fields.
 """
@@ -29,9 +30,14 @@ from benchmarks.suite.records import REPO_ROOT, code_key, load_records, read_jso
 from benchmarks.suite.skip import pending  # noqa: E402
 from benchmarks.suite.tasks import select_tasks  # noqa: E402
 
-DEFAULT_OUT = Path("benchmarks/results")
-#: The committed suite records (``report`` reads them beside ``<out>/runs``).
-COMMITTED_RECORDS = REPO_ROOT / "benchmarks" / "results" / "suite" / "records"
+DEFAULT_OUT = Path("benchmarks/results/suite")
+#: The committed suite records (``summarize`` and ``report`` read them beside ``<out>/runs``): SAC, PPO and
+#: weak-baseline records made elsewhere, and every PILCO suite record (``pilco_learn.py`` runs and the
+#: ``pilco_learn/run/v1`` runs converted by ``benchmarks/suite/convert.py``).
+COMMITTED_RECORDS = (
+    REPO_ROOT / "benchmarks" / "results" / "suite" / "records",
+    REPO_ROOT / "benchmarks" / "results" / "pilco_learn_suite",
+)
 
 
 # --- argument helpers ---------------------------------------------------------------------------
@@ -169,7 +175,7 @@ def summarize(out: Path, folders: Sequence[Path] | None = None) -> dict[str, Any
 
 def record_folders(args: argparse.Namespace) -> list[Path]:
     """The folders ``summarize`` and ``report`` read: ``--records``, else ``--out`` and the committed ones."""
-    return list(args.records) if args.records else [Path(args.out), COMMITTED_RECORDS]
+    return list(args.records) if args.records else [Path(args.out), *COMMITTED_RECORDS]
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -215,16 +221,22 @@ def cmd_generalise(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from benchmarks.suite.plots import plot_pilco_flights
     from benchmarks.suite.report import copy_images, render_results
+    from benchmarks.suite.selection import select
 
     out = Path(args.out)
     folders = record_folders(args)
     summary = summarize(out, folders)
+    selection = select(load_records(folders))
     plots = [out / p for p in summary.get("plots", [])]
-    gen_path = out / "generalisation.json"
+    pilco = selection.group(selection.configuration.name)
+    if pilco is not None and pilco.records:
+        plots.insert(0, plot_pilco_flights(pilco.records, out / "plots" / "pilco_defaults_flights.png"))
+    gen_path = Path(args.generalisation) if args.generalisation else out / "generalisation.json"
     generalisation = read_json(gen_path) if gen_path.exists() else None
-    if generalisation is not None and (out / "plots" / "generalisation.png").exists():
-        plots.append(out / "plots" / "generalisation.png")
+    if generalisation is not None and (gen_path.parent / "plots" / "generalisation.png").exists():
+        plots.append(gen_path.parent / "plots" / "generalisation.png")
     doc = Path(args.doc)
     images = Path(args.images)
     names = copy_images(plots, images)
@@ -232,11 +244,23 @@ def cmd_report(args: argparse.Namespace) -> int:
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(
         render_results(
-            summary, names, generalisation, rel.as_posix(), ", ".join(map(str, folders)), args.note or []
+            selection,
+            sources=[_display(folder) for folder in folders],
+            image_names=names,
+            images_rel=rel.as_posix(),
+            generalisation=generalisation,
         )
     )
     print(f"wrote {doc} and {len(names)} figure(s) into {images}")
     return 0
+
+
+def _display(path: Path) -> str:
+    """A folder as the report names it: relative to the repository when it is inside it."""
+    try:
+        return str(Path(path).resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        return str(path)
 
 
 def _relpath(target: Path, start: Path) -> str:
@@ -327,7 +351,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-summary", action="store_true", help="do not rebuild summary.json and the figures")
     run.set_defaults(func=cmd_run)
 
-    records_help = "folders of run records (default: --out and benchmarks/results/suite/records)"
+    records_help = (
+        "folders of run records (default: --out, benchmarks/results/suite/records and "
+        "benchmarks/results/pilco_learn_suite)"
+    )
     summ = sub.add_parser("summarize", help="rebuild summary.json and the figures")
     summ.add_argument("--out", type=Path, default=DEFAULT_OUT)
     summ.add_argument("--records", type=Path, nargs="+", default=None, help=records_help)
@@ -348,7 +375,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--doc", type=Path, default=Path("docs/results.md"))
     rep.add_argument("--images", type=Path, default=Path("docs/images"))
     rep.add_argument("--records", type=Path, nargs="+", default=None, help=records_help)
-    rep.add_argument("--note", action="append", help="a line for the Notes section (repeatable)")
+    rep.add_argument(
+        "--generalisation",
+        type=Path,
+        default=None,
+        help="the generalisation matrix (default: <out>/generalisation.json); rows of other runs left out",
+    )
     rep.set_defaults(func=cmd_report)
     return parser
 

@@ -7,6 +7,8 @@
   (mean ± std) against the experience it used to reach its first full-length flight.
 * :func:`plot_learning_curves` - SAC, PPO and PILCO on one log-scaled env-steps axis per MDP, with the weak
   baseline dashed.
+* :func:`plot_pilco_flights` - PILCO's flights from its flight log (report Figure 21): the length of each
+  trial's flight against the experience by its end, one panel per MDP, one line per seed.
 """
 
 from __future__ import annotations
@@ -197,6 +199,41 @@ def plot_learning_curves(records: Sequence[dict[str, Any]], mdp: int, path: Path
     ax_t.set_ylabel("evaluation flight time (s)")
     ax_r.legend(fontsize=8)
     fig.suptitle(f"Learning curves on MDP {mdp}", fontsize=10)
+    return _save(fig, path)
+
+
+def plot_pilco_flights(records: Sequence[dict[str, Any]], path: Path) -> Path:
+    """The flight of every trial of PILCO's records (``pilco.flight_log``): its length (s) against the real
+    experience by the end of it (s, log axis); one panel per MDP, one line per seed, the 600 s limit
+    dashed."""
+    runs = [r for r in records if (r.get("pilco") or {}).get("flight_log")]
+    if not runs:
+        return _empty(path, "no PILCO flight logs")
+    mdps = sorted({int(r["mdp"]) for r in runs})
+    cols = min(5, len(mdps))
+    rows = int(np.ceil(len(mdps) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.7 * rows), squeeze=False, sharey=True)
+    limit_s = FLIGHT_STEPS * DT_S
+    seeds = sorted({int(r["seed"]) for r in runs})
+    styles = dict(zip(seeds, ("o-", "s--", "^:", "d-.", "v-"), strict=False))
+    for ax, mdp in zip(axes.flat, mdps, strict=False):
+        for record in sorted((r for r in runs if int(r["mdp"]) == mdp), key=lambda r: int(r["seed"])):
+            flights = record["pilco"]["flight_log"]
+            x = [max(f["timesteps"] * DT_S, DT_S) for f in flights]
+            y = [f["length"] * DT_S for f in flights]
+            ax.plot(x, y, styles.get(int(record["seed"]), "o-"), ms=3, lw=1, label=f"seed {record['seed']}")
+        ax.axhline(limit_s, ls="--", color="k", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_title(f"MDP {mdp}", fontsize=9)
+        ax.set_xlabel("experience by the end of the trial (s)", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("flight time (s)", fontsize=8)
+    for ax in list(axes.flat)[len(mdps) :]:
+        ax.set_axis_off()
+    axes.flat[0].legend(fontsize=7, loc="center left")
+    fig.suptitle(
+        f"PILCO: the flight of every trial ({len(runs)} runs; dashed: the {limit_s:.0f} s limit)", fontsize=10
+    )
     return _save(fig, path)
 
 

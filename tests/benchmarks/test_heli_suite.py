@@ -30,6 +30,7 @@ from benchmarks.suite.config import ALGOS, EVAL_SEED_OFFSET, RunSpec, eval_seeds
 from benchmarks.suite.report import NOT_RUN, PUBLISHED_TABLE2, render_results  # noqa: E402
 from benchmarks.suite.resume import V2_FIELDS  # noqa: E402
 from benchmarks.suite.resume import run_key as resume_key  # noqa: E402
+from benchmarks.suite.selection import PLAN, select  # noqa: E402
 from benchmarks.suite.skip import run_key  # noqa: E402
 from benchmarks.suite.summary import build_summary, data_efficiency_ratio  # noqa: E402
 from tests.support.records import fake_code_key  # noqa: E402
@@ -314,10 +315,10 @@ def test_data_efficiency_ratio_exact_and_lower_bound() -> None:
 
 
 def test_render_results_without_runs_says_not_run() -> None:
-    text = render_results(build_summary([]), [], None, "images", "summary.json")
+    text = render_results(select([]), sources=["records"])
     for published in PUBLISHED_TABLE2:
         assert published in text
-    assert text.count(NOT_RUN) >= len(ALGOS)
+    assert text.count(NOT_RUN) >= len(PLAN)
 
 
 # --- resumable SAC/PPO runs ---------------------------------------------------------------------
@@ -583,20 +584,15 @@ def test_report_and_summary_read_the_records_folders(tmp_path: Path, sweep: Path
     assert weak == {"weak_mdp0_seed0": "ok", "weak_mdp5_seed0": "ok"}
     assert set(summary["weak_baseline"]) == {"0", "5"}
     default = heli_suite.record_folders(heli_suite.build_parser().parse_args(["report", "--out", str(out)]))
-    assert default == [out, heli_suite.COMMITTED_RECORDS]
+    assert default == [out, *heli_suite.COMMITTED_RECORDS]
 
 
 def test_labelled_configurations_have_rows_of_their_own() -> None:
+    """In the summary (the report chooses its rows in ``selection.py``; test_report.py tests them)."""
     base = _row("pilco-linear", 0, 1000, 1000)
     labelled = {**_row("pilco-linear", 0, 50, 1000), "label": "defaults", "config": "pilco-linear/defaults"}
     rows = [base, labelled, _row("sac-tuned", 0, 50_000, 10**5)]
     assert data_efficiency_ratio(rows)["pilco_median_steps"] == 1000  # the suite's protocol only
-    summary = build_summary([])
-    summary["runs"] = rows
-    summary["algos"] = {"pilco-linear": {}, "pilco-linear/defaults": {}}
-    from benchmarks.suite.report import _runs_of
-
-    assert _runs_of(summary, "pilco-linear") == [base]
 
 
 def test_sampled_tasks_labels_and_the_stop_rule_reach_the_specs(tmp_path: Path) -> None:
