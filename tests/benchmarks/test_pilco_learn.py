@@ -359,7 +359,15 @@ def test_records_refuse_a_dirty_tree(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @pytest.mark.parametrize(
-    "script", ["pilco_learn.py", "pilco_learn_table.py", "memory_run.py", "float_paths.py"]
+    "script",
+    [
+        "pilco_learn.py",
+        "pilco_learn_table.py",
+        "memory_run.py",
+        "float_paths.py",
+        "classic_control.py",
+        "classic_control_table.py",
+    ],
 )
 def test_the_scripts_run_as_scripts_from_any_folder(tmp_path: Path, script: str) -> None:
     """``python benchmarks/<script> --help`` from another folder finds the ``benchmarks`` package."""
