@@ -13,7 +13,8 @@ The env is ``examples/CartPoleSwingUp-v0`` (``examples/envs/cartpole_swingup.py`
 * ``J = 1`` random episode of ``H`` steps first (``n_initial_transitions = 40``);
 * ``opt.length = 150``: 150 L-BFGS iterations per policy optimisation, all of them
   (``policy_opt_stall=None``: pilco-matlab's ``minimize`` has no stall rule, and PILCO's default rule, tuned
-  on the helicopter, ended the swing-up's optimisations after 11–46 evaluations on plateaus of ``J``);
+  on the helicopter, ended 13 of the swing-up's 14 optimisations after the first after 11–46 evaluations,
+  on plateaus of ``J``: ``benchmarks/results/classic_control/cartpole_stall_d693cdc.json``);
   ``dynmodel.induce``: 300 inducing inputs once the data outgrow 300 transitions;
 * ``plant.noise``: observation noise of std 0.01 on every entry (the reward uses the true state);
 * ``N = 15``: at most 15 trials;
