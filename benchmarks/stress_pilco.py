@@ -31,14 +31,15 @@ states, then ``_fit_models()`` and ``_optimise_policy(H)`` as ``learn()`` runs t
 message and traceback; every warning is recorded (``simplefilter("always")``: category, message, phase).
 
 Each record holds the spec, whether it completed, ``J_start`` (the first evaluation's J), ``J_end`` (the
-best), ``finite``, ``not_worse`` (``J_end <= J_start``; when the first evaluation failed, a finite
-``J_end``), the evaluations, restarts and failed evaluations of the optimiser, the fit's logged figures
-(SNR, noise added), ``unwarned`` (numerical repairs counted in a run without any ``PILCONumericalWarning``),
-the warnings, the wall times, the threads, the load average and the CPU steal. The file is rewritten after
-every run with a summary; a run already recorded with the same spec and settings by the same code (the code
-key of ``benchmarks.suite.records.code_key``: ``sb3_pilco/``, ``heli_gym/`` and :data:`CODE_FILES`) is
-skipped (with ``--retry-failed``, not if it failed), so the sweep can be run in parts. Run it alone or one
-process per core (``DEVELOPERS.md``: CPU discipline).
+best), ``finite``, ``not_worse`` (``J_end <= J_start``; when the first evaluation failed, a finite ``J_end``),
+the evaluations, restarts and failed evaluations of the optimiser, the fit's logged figures (SNR, noise added,
+Adam fallbacks), ``unwarned`` (each kind of numerical repair the run counted without the
+``PILCONumericalWarning`` that reports that kind, :data:`REPAIR_WARNINGS`; the SNR control's noise is a
+designed step, counted apart), the warnings, the wall times, the threads, the load average and the CPU steal.
+The file is rewritten after every run with a summary; a run already recorded with the same spec and settings
+by the same code (the code key of ``benchmarks.suite.records.code_key``: ``sb3_pilco/``, ``heli_gym/`` and
+:data:`CODE_FILES`) is skipped (with ``--retry-failed``, not if it failed), so the sweep can be run in parts.
+Run it alone or one process per core (``DEVELOPERS.md``: CPU discipline).
 """
 
 from __future__ import annotations
@@ -339,18 +340,35 @@ def run_one(spec: RunSpec, settings: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: Each numerical repair that a run counts, and the text of the ``PILCONumericalWarning`` that must report it
+#: (``sb3_pilco.pilco.optimise``: restarts and backed-off line-search points; ``sb3_pilco.models.training``:
+#: the Adam fallback of a GP fit).
+REPAIR_WARNINGS = {
+    "restarts": "policy optimisation hit a numerical failure",
+    "failed_evaluations": "evaluations of J failed",
+    "train/gp_n_fallback": "the hyperparameter search stopped at a failed evaluation",
+    "train/reward_gp_fallback": "the hyperparameter search stopped at a failed evaluation",
+}
+#: The SNR control's noise (report §4.3.1) is a designed step of every fit, not a failure: it is logged
+#: (``train/gp_n_noise_added``) and warned only at ``verbose >= 2``; the summary counts it apart.
+SNR_CONTROL_KEYS = ("train/gp_n_noise_added", "train/reward_gp_noise_added")
+
+
 def unwarned_problems(record: dict[str, Any]) -> list[str]:
-    """Numerical repairs that the run counted while no ``PILCONumericalWarning`` was given in it."""
-    if any(w["category"] == "PILCONumericalWarning" for w in record["warnings"]):
-        return []
-    counts = {
-        "restarts": record.get("restarts", 0),
-        "failed_evaluations": record.get("failed_evaluations", 0),
-    }
-    for key, value in record.get("fit_log", {}).items():
-        if ("noise_added" in key or "fallback" in key) and value > 0:
-            counts[key] = value
-    return [f"{key}={value:g}" for key, value in counts.items() if value]
+    """The numerical repairs the run counted without the ``PILCONumericalWarning`` that reports each kind."""
+    counts = {key: record.get(key, 0) for key in ("restarts", "failed_evaluations")}
+    counts.update({key: value for key, value in record.get("fit_log", {}).items() if key in REPAIR_WARNINGS})
+    messages = [w["message"] for w in record["warnings"] if w["category"] == "PILCONumericalWarning"]
+    return [
+        f"{key}={value:g}"
+        for key, value in counts.items()
+        if value and not any(REPAIR_WARNINGS[key] in message for message in messages)
+    ]
+
+
+def snr_control(record: dict[str, Any]) -> float:
+    """Outputs whose targets got the SNR control's noise in the run (dynamics and reward GP)."""
+    return float(sum(record.get("fit_log", {}).get(key, 0.0) for key in SNR_CONTROL_KEYS))
 
 
 # ------------------------------------------------------------------------------------------------ summary
@@ -390,6 +408,7 @@ def summarise(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
         "runs_with_warning": dict(runs_with),
         "failures": [brief(r) for r in missed],
         "unwarned": [{**brief(r), "unwarned": r["unwarned"]} for r in records if r["unwarned"]],
+        "runs_with_snr_control": sum(snr_control(r) > 0 for r in records),
         "wall_s": sum(r["wall_s"] for r in records),
     }
 

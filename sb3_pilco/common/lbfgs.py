@@ -31,6 +31,7 @@ The lowest finite objective seen and its parameters are kept across runs (:attr:
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -38,7 +39,7 @@ import torch
 
 from sb3_pilco.common.warnings import PILCONumericalError
 
-__all__ = ["GuardedLBFGS", "LBFGSRun", "NonFiniteObjective", "stall_point", "stall_reached"]
+__all__ = ["GuardedLBFGS", "LBFGSRun", "NonFiniteObjective", "failure_cause", "stall_point", "stall_reached"]
 
 
 class _Stalled(Exception):
@@ -145,6 +146,8 @@ class GuardedLBFGS:
         self.evaluations = 0
         #: failures answered by backing off (``back_off=True``); the failure that stops a run is not counted
         self.failed_evaluations = 0
+        #: why those evaluations failed: the cause's text (:func:`failure_cause`) and how often
+        self.failure_causes: Counter[str] = Counter()
         #: the objective at every finite evaluation, in order (the best so far is its running minimum)
         self.values: list[float] = []
 
@@ -195,6 +198,7 @@ class GuardedLBFGS:
         if not self.back_off or not math.isfinite(self.best_value):
             raise NonFiniteObjective(str(err)) from err
         self.failed_evaluations += 1
+        self.failure_causes[failure_cause(err)] += 1
         for p in (*self.params, *self._coords):
             p.grad = torch.zeros_like(p)
         return torch.tensor(abs(self.best_value) * 10.0 + 1e6, dtype=self.params[0].dtype)
@@ -235,6 +239,19 @@ class GuardedLBFGS:
         if self.stalled():
             raise _Stalled
         return value
+
+
+def failure_cause(err: BaseException) -> str:
+    """The cause of a failed evaluation in one line: the original exception's type and message.
+
+    A :class:`NonFiniteObjective` raised for a guarded exception names that exception (its ``__cause__``);
+    one raised for a NaN/inf value or gradient is itself the cause. Long messages are cut to 200 characters.
+    """
+    cause = err.__cause__ if isinstance(err, NonFiniteObjective) and err.__cause__ is not None else err
+    text = str(cause).strip().splitlines()[0] if str(cause).strip() else ""
+    if len(text) > 200:
+        text = text[:197] + "..."
+    return f"{type(cause).__name__}: {text}" if text else type(cause).__name__
 
 
 def stall_reached(values: Sequence[float], evals: int, rtol: float) -> bool:

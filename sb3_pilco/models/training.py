@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -32,7 +33,7 @@ import numpy as np
 import torch
 from linear_operator.utils.errors import NotPSDError
 
-from sb3_pilco.common.lbfgs import GuardedLBFGS
+from sb3_pilco.common.lbfgs import GuardedLBFGS, failure_cause
 from sb3_pilco.common.numerics import DTYPE, get_settings
 from sb3_pilco.common.warnings import PILCOInputWarning, PILCONumericalError, PILCONumericalWarning
 from sb3_pilco.models._validation import safe_std
@@ -148,6 +149,7 @@ class GPTrainingReport:
             "train/gp_lengthscale_mean": float(self.lengthscales.mean()),
             "train/gp_snr_max": float(self.snr.max()),
             "train/gp_n_noise_added": float(self.noise_added.sum()),
+            "train/gp_n_fallback": float(self.fallback.sum()),
             "train/gp_iterations": float(self.iterations.sum()),
             "time/model_fit_s": float(self.total_seconds),
         }
@@ -163,6 +165,8 @@ class _FitStats:
     evaluations: int = 0
     seconds: float = 0.0
     fallback: bool = False
+    #: why L-BFGS stopped early, once per fallback (:func:`~sb3_pilco.common.lbfgs.failure_cause`)
+    fallback_causes: list[str] = field(default_factory=list)
 
 
 #: Exceptions of a failed factorisation; the objective is treated as non-finite when one is raised.
@@ -187,12 +191,13 @@ def _safe_objective(model: DynamicsGP, input_std: torch.Tensor) -> torch.Tensor 
 
 def _run_lbfgs(
     model: DynamicsGP, params: list[torch.nn.Parameter], input_std: torch.Tensor, max_iter: int
-) -> tuple[int, int, bool]:
+) -> tuple[int, int, str | None]:
     """Minimise the summed objective with :class:`~sb3_pilco.common.lbfgs.GuardedLBFGS` (strong Wolfe).
 
     On NaN/inf or a failed factorisation the run stops and the best finite point seen is restored.
 
-    :return: ``(iterations, evaluations, ok)``; ``ok`` is False when the run was stopped that way.
+    :return: ``(iterations, evaluations, failure)``; ``failure`` names the cause when the run was stopped
+        that way (None: it ended by itself).
     """
     lbfgs = GuardedLBFGS(
         lambda: _objective(model, input_std),
@@ -205,10 +210,12 @@ def _run_lbfgs(
         name="the GP objective",
     )
     run = lbfgs.run(max_iter=max_iter, max_eval=int(max_iter * 2))
-    ok = run.failure is None and all(bool(torch.isfinite(p).all()) for p in params)
-    if not ok:
+    failure = None if run.failure is None else failure_cause(run.failure)
+    if failure is None and not all(bool(torch.isfinite(p).all()) for p in params):
+        failure = "non-finite hyperparameters"
+    if failure is not None:
         lbfgs.restore_best()
-    return run.iterations, lbfgs.attempts, ok
+    return run.iterations, lbfgs.attempts, failure
 
 
 def _run_adam(
@@ -271,11 +278,12 @@ def _fit(
                 jump = restart > 0 and id(param) in perturbed
                 noise = torch.randn(value.shape, dtype=DTYPE, generator=generator) if jump else 0.0
                 param.copy_(value + restart_scale * noise)
-        iterations, evaluations, ok = _run_lbfgs(model, params, input_std, max_iter)
+        iterations, evaluations, failure = _run_lbfgs(model, params, input_std, max_iter)
         stats.iterations += iterations
         stats.evaluations += evaluations
-        if not ok:  # NaN/inf: continue from the best finite point with Adam
+        if failure is not None:  # NaN/inf: continue from the best finite point with Adam
             stats.fallback = True
+            stats.fallback_causes.append(failure)
             stats.evaluations += _run_adam(model, params, input_std, adam_steps, adam_lr)
         with torch.no_grad():
             final = _safe_objective(model, input_std)
@@ -294,6 +302,7 @@ def _merge(total: _FitStats, extra: _FitStats) -> None:
     total.evaluations += extra.evaluations
     total.seconds += extra.seconds
     total.fallback = total.fallback or extra.fallback
+    total.fallback_causes.extend(extra.fallback_causes)
 
 
 def train_gp(
@@ -340,7 +349,9 @@ def train_gp(
     :param adam_lr: Adam learning rate of the fallback (log units).
     :param generator: random source for restarts and the SNR noise (default: torch's global RNG).
     :param warn: emit :class:`~sb3_pilco.common.warnings.PILCONumericalWarning` when noise is added and
-        :class:`~sb3_pilco.common.warnings.PILCOInputWarning` for doubtful hyperparameters.
+        :class:`~sb3_pilco.common.warnings.PILCOInputWarning` for doubtful hyperparameters. A failed search
+        (the Adam fallback) is a :class:`~sb3_pilco.common.warnings.PILCONumericalWarning` in any case
+        (:func:`fallback_message`).
     :return: per-output :class:`GPTrainingReport`.
     """
     if max_iter < 1:
@@ -390,6 +401,12 @@ def train_gp(
         train_hyperparameters=train_hyperparameters,
     )
 
+    for a in range(num_outputs):
+        if stats[a].fallback_causes:
+            message = fallback_message(a, stats[a].fallback_causes)
+            warnings.warn(message, PILCONumericalWarning, stacklevel=2)  # a failure: warned whatever ``warn``
+            messages.append(message)
+
     sanity = model.sanity_messages()
     if warn:
         for message in sanity:
@@ -420,6 +437,15 @@ def train_gp(
         noise_rounds=noise["rounds"].astype(np.int64),
         total_seconds=time.perf_counter() - total_start,
         messages=tuple(messages),
+    )
+
+
+def fallback_message(output: int, causes: list[str]) -> str:
+    """The warning for an output whose L-BFGS search failed and fell back to Adam (one cause per fall)."""
+    listed = "; ".join(f"{count}x {cause}" for cause, count in Counter(causes).most_common())
+    return (
+        f"output {output}: the hyperparameter search stopped at a failed evaluation ({listed}); Adam went on "
+        "from the best finite point, and the best penalised likelihood found is kept"
     )
 
 

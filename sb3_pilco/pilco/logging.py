@@ -72,6 +72,7 @@ def record_reward_report(logger: Logger, report: GPTrainingReport) -> None:
     logger.record("train/reward_gp_nlml", float(np.sum(report.nlml)))
     logger.record("train/reward_gp_snr", float(np.max(report.snr)))
     logger.record("train/reward_gp_noise_added", float(np.sum(report.noise_added)))
+    logger.record("train/reward_gp_fallback", float(np.sum(report.fallback)))
 
 
 def record_policy_optimisation(logger: Logger, optimisation: PolicyOptimisation, horizon: int) -> None:

@@ -9,7 +9,9 @@ place and warm-started by the caller (the policy keeps its parameters between tr
 Numerical failures (a NaN/inf objective or gradient, or a Cholesky that fails even with jitter) do not end
 the optimisation. A failure at a trial point of the line search is reported to L-BFGS as a very high
 objective with a zero gradient, so the strong-Wolfe search backtracks from the step that made the predicted
-state distribution diverge (typically an over-long step that makes the policy gains huge). A failure at the
+state distribution diverge (typically an over-long step that makes the policy gains huge); after the
+optimisation one :class:`~sb3_pilco.common.warnings.PILCONumericalWarning` gives how many such points failed
+and why (:func:`backed_off_message`), and :class:`OptimisationResult` keeps the causes. A failure at the
 very first point restores the start (perturbed by ``perturb_std·N(0, 1)``, as MC-PILCO re-initialises "in case
 of NaN cost") and restarts L-BFGS, at most ``max_restarts`` times. The best parameters seen are returned.
 The guarded loop is :class:`~sb3_pilco.common.lbfgs.GuardedLBFGS`, shared with the GP fit.
@@ -28,7 +30,7 @@ import torch
 from sb3_pilco.common.lbfgs import GuardedLBFGS
 from sb3_pilco.common.warnings import PILCONumericalWarning
 
-__all__ = ["OptimisationResult", "minimise_lbfgs"]
+__all__ = ["OptimisationResult", "backed_off_message", "minimise_lbfgs"]
 
 
 @dataclass(frozen=True)
@@ -41,7 +43,10 @@ class OptimisationResult:
     :param evaluations: successful objective (+ gradient) evaluations.
     :param restarts: restarts after a numerical failure at the start point.
     :param grad_norm: gradient norm at the best parameters.
-    :param failed_evaluations: line-search points where J was not finite (backed off from).
+    :param failed_evaluations: line-search points where J was not finite or a factorisation failed (backed
+        off from).
+    :param failure_causes: ``(cause, count)`` of those points, most frequent first
+        (:func:`~sb3_pilco.common.lbfgs.failure_cause`).
     :param values: the objective at every finite evaluation, in order (``evaluations`` of them).
     :param seconds: wall-clock seconds of the whole optimisation.
     :param stalled: the stall rule ended it (``stall_evals``).
@@ -54,6 +59,7 @@ class OptimisationResult:
     restarts: int
     grad_norm: float
     failed_evaluations: int = 0
+    failure_causes: tuple[tuple[str, int], ...] = ()
     values: tuple[float, ...] = ()
     seconds: float = 0.0
     stalled: bool = False
@@ -144,6 +150,13 @@ def minimise_lbfgs(
                 for p in params:
                     p.add_(perturb_std * torch.randn_like(p))
     lbfgs.restore_best()
+    causes = tuple(lbfgs.failure_causes.most_common())
+    if causes:
+        warnings.warn(
+            backed_off_message(lbfgs.failed_evaluations, lbfgs.attempts, causes),
+            PILCONumericalWarning,
+            stacklevel=2,
+        )
     return OptimisationResult(
         best_value=lbfgs.best_value,
         initial_value=lbfgs.initial_value,
@@ -152,7 +165,18 @@ def minimise_lbfgs(
         restarts=restarts,
         grad_norm=lbfgs.grad_norm,
         failed_evaluations=lbfgs.failed_evaluations,
+        failure_causes=causes,
         values=tuple(lbfgs.values),
         seconds=time.perf_counter() - start,
         stalled=stalled,
+    )
+
+
+def backed_off_message(failed: int, attempts: int, causes: tuple[tuple[str, int], ...]) -> str:
+    """The warning for line-search points that failed and were backed off from (module notes)."""
+    listed = "; ".join(f"{count}x {cause}" for cause, count in causes)
+    return (
+        f"policy optimisation: {failed} of {attempts} evaluations of J failed ({listed}); each was a trial "
+        "point of the line search, which backtracked to a shorter step, so the result is the best finite J "
+        "found. Frequent failures mean that long steps take the predicted states far from the data"
     )

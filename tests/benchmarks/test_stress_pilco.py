@@ -17,6 +17,8 @@ import pytest
 from benchmarks import stress_pilco as stress
 from sb3_pilco import PILCO
 from sb3_pilco.common.warnings import PILCONumericalWarning
+from sb3_pilco.models.training import fallback_message
+from sb3_pilco.pilco.optimise import backed_off_message
 from sb3_pilco.pilco.start_state import estimate_start_distribution
 from tests.support.records import fake_code_key
 
@@ -222,10 +224,25 @@ def test_numerical_repairs_without_a_warning_are_flagged() -> None:
         "fit_log": {"train/gp_n_noise_added": 0.0},
     }
     assert stress.unwarned_problems(base) == []
-    silent = {**base, "failed_evaluations": 3, "fit_log": {"train/gp_n_noise_added": 2.0}}
-    assert stress.unwarned_problems(silent) == ["failed_evaluations=3", "train/gp_n_noise_added=2"]
-    warned = {**silent, "warnings": [{"category": "PILCONumericalWarning", "message": "why"}]}
-    assert stress.unwarned_problems(warned) == []
+    silent = {
+        **base,
+        "failed_evaluations": 3,
+        "fit_log": {"train/gp_n_noise_added": 2.0, "train/gp_n_fallback": 1.0},
+    }
+    both = ["failed_evaluations=3", "train/gp_n_fallback=1"]
+    assert stress.unwarned_problems(silent) == both
+    assert stress.snr_control(silent) == 2.0  # the SNR control's noise is designed, counted apart
+
+    def warned(*messages: str, category: str = "PILCONumericalWarning") -> dict:
+        return {**silent, "warnings": [{"category": category, "message": m} for m in messages]}
+
+    # a warning of another kind does not report a repair
+    assert stress.unwarned_problems(warned("Cholesky of K failed; added jitter")) == both
+    backed_off = backed_off_message(3, 40, (("PILCONumericalError: Cholesky of S failed", 3),))
+    fallback = fallback_message(2, ["NonFiniteObjective: the GP objective = nan"])
+    assert stress.unwarned_problems(warned(backed_off)) == ["train/gp_n_fallback=1"]
+    assert stress.unwarned_problems(warned(backed_off, fallback)) == []
+    assert stress.unwarned_problems(warned(backed_off, fallback, category="UserWarning")) == both
 
 
 # ------------------------------------------------------------------------------------------------ driver

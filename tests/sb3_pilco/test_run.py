@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -14,7 +15,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 import heli_gym  # noqa: F401  (registers HeliCompetition-v0)
 from sb3_pilco import PILCO, LinearPolicy, MlpPolicy, RBFPolicy, StopTrainingOnFlightLength
-from sb3_pilco.common.warnings import PILCOInputWarning, PILCOWarning
+from sb3_pilco.common.warnings import PILCOInputWarning, PILCONumericalWarning, PILCOWarning
 from sb3_pilco.controllers import LinearController, RBFController
 from sb3_pilco.models import SparseDynamicsGP
 from sb3_pilco.moment_matching.types import GaussianMoments
@@ -406,11 +407,25 @@ def test_lbfgs_backs_off_from_non_finite_points():
             raise PILCONumericalError("diverged")
         return (w - 3.0) ** 2
 
-    result = minimise_lbfgs(objective, module, max_iter=20)
+    with pytest.warns(
+        PILCONumericalWarning, match=r"evaluations of J failed \(\d+x PILCONumericalError: diverged\)"
+    ):
+        result = minimise_lbfgs(objective, module, max_iter=20)
     assert result.failed_evaluations >= 1
+    assert result.failure_causes == (("PILCONumericalError: diverged", result.failed_evaluations),)
     assert result.best_value < result.initial_value == 9.0
     assert 0.0 < float(module.weight) <= 1.5
     assert np.isclose(result.best_value, objective().item())
+
+
+def test_lbfgs_without_failures_warns_nothing():
+    from sb3_pilco.pilco.optimise import minimise_lbfgs
+
+    module = _one_weight(0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = minimise_lbfgs(lambda: (module.weight.sum() - 3.0) ** 2, module, max_iter=20)
+    assert result.failed_evaluations == 0 and result.failure_causes == ()
 
 
 def test_lbfgs_restarts_when_the_start_fails():

@@ -7,7 +7,13 @@ import math
 import pytest
 import torch
 
-from sb3_pilco.common.lbfgs import GuardedLBFGS, NonFiniteObjective, stall_point, stall_reached
+from sb3_pilco.common.lbfgs import (
+    GuardedLBFGS,
+    NonFiniteObjective,
+    failure_cause,
+    stall_point,
+    stall_reached,
+)
 from sb3_pilco.common.warnings import PILCONumericalError
 
 F64 = torch.float64
@@ -76,8 +82,23 @@ def test_backs_off_from_failed_trial_points():
     lbfgs = GuardedLBFGS(objective, [w], back_off=True, name="J")
     run = lbfgs.run(max_iter=20, max_eval=40)
     assert run.failure is None and lbfgs.failed_evaluations >= 1
+    assert lbfgs.failure_causes == {"PILCONumericalError: diverged": lbfgs.failed_evaluations}
     lbfgs.restore_best()
     assert 0.0 < float(w.detach()) <= 1.5 and lbfgs.best_value < lbfgs.initial_value == 9.0
+
+
+def test_the_cause_of_a_failure_is_the_original_exception():
+    assert (
+        failure_cause(PILCONumericalError("Cholesky of S failed\nmore"))
+        == "PILCONumericalError: Cholesky of S failed"
+    )
+    assert failure_cause(NonFiniteObjective("J = nan")) == "NonFiniteObjective: J = nan"
+    try:
+        raise NonFiniteObjective("wrapped") from torch.linalg.LinAlgError("not positive-definite")
+    except NonFiniteObjective as err:
+        assert failure_cause(err).endswith("LinAlgError: not positive-definite")  # torch: _LinAlgError
+    assert failure_cause(ValueError("")) == "ValueError"
+    assert len(failure_cause(ValueError("x" * 500))) == len("ValueError: ") + 200
 
 
 def test_back_off_still_stops_before_any_finite_point():

@@ -184,14 +184,29 @@ def test_reinitialize(small_model_data, generator):
 
 def test_adam_fallback_when_lbfgs_fails(small_model_data, generator, monkeypatch):
     def failing_lbfgs(*args, **kwargs):
-        return 0, 1, False  # as if the first evaluation had been NaN
+        return 0, 1, "NonFiniteObjective: the GP objective = nan"  # as if the first evaluation had been NaN
 
     monkeypatch.setattr(training, "_run_lbfgs", failing_lbfgs)
     model = DynamicsGP(small_model_data["x"], small_model_data["y"])
     start = model.negative_log_marginal_likelihood().detach()
-    report = train_gp(model, adam_steps=150, generator=generator)
+    # a failure is warned with its cause even when the caller asked for no warnings
+    with pytest.warns(
+        PILCONumericalWarning, match=r"output 0: .*1x NonFiniteObjective: the GP objective = nan"
+    ):
+        report = train_gp(model, adam_steps=150, generator=generator, warn=False)
     assert report.fallback.all() and bool((report.evaluations >= 150).all())
     assert bool((torch.as_tensor(report.nlml) < start).all())
+    assert report.log_dict()["train/gp_n_fallback"] == model.num_outputs
+    assert sum("hyperparameter search stopped" in m for m in report.messages) == model.num_outputs
+
+
+def test_a_fit_without_failures_warns_nothing_of_them(small_model_data, generator):
+    model = DynamicsGP(small_model_data["x"], small_model_data["y"])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        report = train_gp(model, generator=generator)
+    assert not report.fallback.any() and report.log_dict()["train/gp_n_fallback"] == 0
+    assert not [w for w in caught if "hyperparameter search stopped" in str(w.message)]
 
 
 def test_lbfgs_stops_on_nan_and_restores_best_point(small_model_data, monkeypatch):
@@ -207,8 +222,8 @@ def test_lbfgs_stops_on_nan_and_restores_best_point(small_model_data, monkeypatc
 
     monkeypatch.setattr(training, "_objective", flaky_objective)
     params = model.per_output_parameters()
-    iterations, evaluations, ok = training._run_lbfgs(model, params, std, 50)
-    assert not ok and evaluations == 4
+    iterations, evaluations, failure = training._run_lbfgs(model, params, std, 50)
+    assert failure == "NonFiniteObjective: the GP objective = nan" and evaluations == 4
     monkeypatch.setattr(training, "_objective", original)
     value = training._objective(model, std)
     assert bool(torch.isfinite(value).all())
