@@ -53,15 +53,20 @@ def _stall(record: Mapping[str, Any]) -> str:
     return "none" if value is None else str(tuple(value))
 
 
+def _load_1m(load: Sequence[float] | None) -> str:
+    """The 1-minute load average of a record's ``(1, 5, 15)`` triple, or "–" when the record has none."""
+    return "–" if not load else f"{load[0]:.1f}"
+
+
 def row(record: Mapping[str, Any]) -> str:
     """One Markdown row of a record."""
     s = record["summary"]
-    load = record.get("load_avg_before") or [None]
-    after = record.get("load_avg_after") or [None]
+    load = _load_1m(record.get("load_avg_before"))
+    after = _load_1m(record.get("load_avg_after"))
     solved = f"yes, trial {s['solved_at_trial']}" if s["solved"] else "no"
     evals = ", ".join(f"{x:.1f}" for x in s["trial_eval_return_means"])
     return (
-        f"| {record['task']}/seed{record['seed']} | {record['commit'][:7]} | {load[0]:.1f}, {after[0]:.1f} | "
+        f"| {record['task']}/seed{record['seed']} | {record['commit'][:7]} | {load}, {after} | "
         f"{_stall(record)} | {solved} | {s['trials']} | {s['experience_s']:.1f} | {s['wall_s']:.0f} | "
         f"{s['eval_return_mean']:.1f} ± {s['eval_return_std']:.1f} | {evals} |"
     )

@@ -55,3 +55,10 @@ def test_another_schema_is_refused(tmp_path):
     path.write_text(json.dumps({"schema": "memory_run/v1", "runs": {}}))
     with pytest.raises(ValueError, match="memory_run/v1"):
         cct.load_records([path])
+
+
+def test_a_record_without_load_averages_shows_a_dash():
+    bare = record("Pendulum-v1", 2, solved=True)
+    del bare["load_avg_before"]
+    bare["load_avg_after"] = []
+    assert cct.row(bare).startswith("| Pendulum-v1/seed2 | 1763a27 | –, – | default |")
