@@ -121,11 +121,12 @@ def profile(problem: Any, policy: Any, checkpoint: bool) -> dict[str, float]:
     ``dynamics_moment_matching`` is the rest of the forward pass: the dynamics GP's moment matching, and the
     propagation around it (joint covariances, the first step's argument checks).
     """
-    timed_policy, timed_cost = TimedBlock(policy), TimedBlock(problem.cost)
-    timed = dataclasses.replace(problem, cost=timed_cost.moments_fn())
+    objective_cost = problem.cost if problem.objective_cost is None else problem.objective_cost
+    timed_policy, timed_cost = TimedBlock(policy), TimedBlock(objective_cost)
+    timed = dataclasses.replace(problem, objective_cost=timed_cost.moments_fn())
     policy.zero_grad()
     start = time.perf_counter()
-    total = timed.trajectory(timed_policy, gradient_checkpointing=checkpoint).total
+    total = timed.objective(timed_policy, gradient_checkpointing=checkpoint)
     forward = time.perf_counter() - start
     start = time.perf_counter()
     total.backward()
@@ -175,11 +176,11 @@ def _run_case(case: dict[str, Any]) -> dict[str, Any]:
 
     def value() -> None:
         with torch.no_grad():
-            problem.trajectory(policy)
+            problem.objective(policy)
 
     def value_and_grad() -> None:
         policy.zero_grad()
-        problem.trajectory(policy, gradient_checkpointing=algo.gradient_checkpointing).total.backward()
+        problem.objective(policy, gradient_checkpointing=algo.gradient_checkpointing).backward()
 
     value()  # warm-ups, as the kernel benchmark's case has them
     value_and_grad()

@@ -11,6 +11,7 @@ nav:
   - PILCO user guide: modules/pilco.md
   - Results: results.md
   - Other tasks (cart-pole, classic control): other_envs.md
+  - Reliability (numerical failures, memory): reliability.md
   - Gridworld: gridworld.md
   - Developer contracts: dev/contracts.md
   - Architecture (developer): dev/architecture.md

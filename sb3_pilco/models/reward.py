@@ -26,7 +26,7 @@ from sb3_pilco.common.numerics import DTYPE
 from sb3_pilco.common.warnings import PILCOInputWarning
 from sb3_pilco.models._validation import as_float64_matrix
 from sb3_pilco.models.gp import DynamicsGP
-from sb3_pilco.moment_matching.gp_prediction import gp_posterior_moments
+from sb3_pilco.moment_matching.gp_prediction import gp_posterior_mean_only, gp_posterior_moments
 
 #: Reward scale r₀ used by the report (§4.1, figures 12 and 15: ``r_0 = 10``).
 DEFAULT_R0 = 10.0
@@ -223,16 +223,21 @@ class RewardModel(DynamicsGP):
         """
         return self.cost_block()(mean, cov)
 
-    def cost_block(self) -> Callable[[torch.Tensor, torch.Tensor], Any]:
+    def cost_block(self, *, mean_only: bool = False) -> Callable[[torch.Tensor, torch.Tensor], Any]:
         """:meth:`cost_moments` with the posterior read once, now (one policy optimisation's cost block).
 
         The block maps ``mean (... x D)``, ``cov (... x D x D)`` to ``GaussianMoments`` with mean
         ``(..., 1)``, cov ``(..., 1, 1)`` and cross ``(..., D, 1)``. It keeps the posterior of the current
         hyperparameters and data: form a new one after a refit.
+
+        :param mean_only: the block of PILCO's objective, which reads only the expected cost: the same mean
+            and cross, bit for bit, with the cov NaN (not computed: it is the ``N x N`` second moment,
+            :func:`~sb3_pilco.moment_matching.gp_posterior_mean_only`).
         """
         posterior = self.posterior()
+        moments = gp_posterior_mean_only if mean_only else gp_posterior_moments
 
         def block(mean: torch.Tensor, cov: torch.Tensor) -> Any:
-            return gp_posterior_moments(mean, cov, posterior)
+            return moments(mean, cov, posterior)
 
         return block

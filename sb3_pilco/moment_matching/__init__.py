@@ -28,7 +28,7 @@ Public blocks validate their arguments (``TypeError``/``ValueError`` naming the 
 """
 
 from sb3_pilco.moment_matching.compose import Block, append_block, as_block, chain
-from sb3_pilco.moment_matching.gp_prediction import gp_moments, gp_posterior_moments
+from sb3_pilco.moment_matching.gp_prediction import gp_moments, gp_posterior_mean_only, gp_posterior_moments
 from sb3_pilco.moment_matching.linear import linear_moments
 from sb3_pilco.moment_matching.propagate import policy_input_indices, propagate
 from sb3_pilco.moment_matching.second_moments import pair_second_moments
@@ -44,6 +44,7 @@ __all__ = [
     "as_block",
     "chain",
     "gp_moments",
+    "gp_posterior_mean_only",
     "gp_posterior_moments",
     "linear_moments",
     "pair_second_moments",

@@ -6,6 +6,7 @@ Source of every equation: ``pilco_math.md`` §3(i) (gp0) and §3(iii) (gp2); the
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import torch
 
@@ -40,25 +41,32 @@ def _cholesky(matrix: torch.Tensor, what: str) -> torch.Tensor:
         ) from err
 
 
-def _gp_moments(
+@dataclass(frozen=True)
+class _FirstMoments:
+    """Steps 1 and 2 of gp0 (:func:`_first_moments`), and what step 3 reuses of them."""
+
+    mean: torch.Tensor  # ... x F, μ broadcast to the joint batch shape
+    cov: torch.Tensor  # ... x F x F, Σ likewise
+    inv_ls: torch.Tensor  # (...) x E x F, 1/ℓ
+    nu_s: torch.Tensor  # ... x E x N x F, ν̃ = Λ_a^{-1/2} (x_i − μ)
+    log_sf2: torch.Tensor  # (...) x E, log σ_f²
+    out_mean: torch.Tensor  # ... x E, M (without the prior mean's constant)
+    cross: torch.Tensor  # ... x F x E, V
+
+
+def _first_moments(
     mean: torch.Tensor,
     cov: torch.Tensor,
     inputs: torch.Tensor,
     beta: torch.Tensor,
-    k_inv: torch.Tensor | None,
     lengthscales: torch.Tensor,
     signal_var: torch.Tensor,
-    dense_w: torch.Tensor | None = None,
-) -> GaussianMoments:
-    """:func:`gp_moments` without the argument checks (for inner loops).
+    k_inv: torch.Tensor | None = None,
+) -> _FirstMoments:
+    """The mean M and the input-output term V of gp0 (``pilco_math.md`` §3(i) "Mean", "Input-output term").
 
-    ``dense_w`` optionally passes :func:`~sb3_pilco.moment_matching.second_moments.dense_weight` of
-    ``(beta, k_inv)``, precomputed once per rollout.
+    ``O(E N F²)``: no ``N x N`` term. ``k_inv`` only joins the batch shape (it does not enter M or V).
     """
-    # High-level steps (gp0.m): 1) centred, scaled inputs; 2) mean and input-output term per output;
-    # 3) second moments per pair a <= b (fused kernel); 4) assemble the covariance.
-    n_out, n_in = lengthscales.shape[-2:]
-    first, second, index = _pairs(n_out)
     # Broadcast the input to the joint batch shape of all arguments (several policies at once).
     batch = torch.broadcast_shapes(
         mean.shape[:-1],
@@ -71,10 +79,7 @@ def _gp_moments(
     )
     mean = mean.expand(batch + mean.shape[-1:])
     cov = cov.expand(batch + cov.shape[-2:])
-    device = mean.device
-    pa = torch.tensor(first, device=device)
-    pb = torch.tensor(second, device=device)
-    eye = torch.eye(n_in, dtype=mean.dtype, device=device)
+    eye = torch.eye(lengthscales.shape[-1], dtype=mean.dtype, device=mean.device)
 
     # 1. ν_i = x_i − μ (... x N x F); ν̃ = Λ_a^{-1/2} ν per output (... x E x N x F).
     inv_ls = lengthscales.reciprocal()
@@ -91,6 +96,35 @@ def _gp_moments(
     beta_q = beta * log_q.exp()  # ... x E x N
     out_mean = beta_q.sum(-1)
     cross = (inv_ls * (beta_q[..., None] * t).sum(-2)).transpose(-1, -2)  # ... x F x E
+    return _FirstMoments(mean, cov, inv_ls, nu_s, log_sf2, out_mean, cross)
+
+
+def _gp_moments(
+    mean: torch.Tensor,
+    cov: torch.Tensor,
+    inputs: torch.Tensor,
+    beta: torch.Tensor,
+    k_inv: torch.Tensor | None,
+    lengthscales: torch.Tensor,
+    signal_var: torch.Tensor,
+    dense_w: torch.Tensor | None = None,
+) -> GaussianMoments:
+    """:func:`gp_moments` without the argument checks (for inner loops).
+
+    ``dense_w`` optionally passes :func:`~sb3_pilco.moment_matching.second_moments.dense_weight` of
+    ``(beta, k_inv)``, precomputed once per rollout.
+    """
+    # High-level steps (gp0.m): 1) centred, scaled inputs; 2) mean and input-output term per output
+    # (:func:`_first_moments`); 3) second moments per pair a <= b (fused kernel); 4) assemble the covariance.
+    n_out, n_in = lengthscales.shape[-2:]
+    first, second, index = _pairs(n_out)
+    f = _first_moments(mean, cov, inputs, beta, lengthscales, signal_var, k_inv)
+    mean, cov, inv_ls, nu_s, log_sf2 = f.mean, f.cov, f.inv_ls, f.nu_s, f.log_sf2
+    out_mean, cross = f.out_mean, f.cross
+    device = mean.device
+    pa = torch.tensor(first, device=device)
+    pb = torch.tensor(second, device=device)
+    eye = torch.eye(n_in, dtype=mean.dtype, device=device)
 
     # 3. Second moments (§3(i) "Second moments"), pairs a <= b. With s = (Λ_a⁻¹ + Λ_b⁻¹)^{1/2} and
     #    A = s Σ s: |R| = |A + I| and T = R⁻¹Σ = s⁻¹ (A + I)⁻¹ A s⁻¹ (symmetric, fine for singular Σ).
@@ -249,3 +283,20 @@ def gp_posterior_moments(mean: torch.Tensor, cov: torch.Tensor, posterior: GPPos
     if val.validation_enabled():
         val.check_tensor(posterior.mean_const, "posterior.mean_const", [result.mean.shape[-1]])
     return GaussianMoments(result.mean + posterior.mean_const, result.cov, result.cross)
+
+
+def gp_posterior_mean_only(mean: torch.Tensor, cov: torch.Tensor, posterior: GPPosterior) -> GaussianMoments:
+    """:func:`gp_posterior_moments` without the output covariance: ``O(E N F²)`` instead of ``O(E² N² F)``.
+
+    ``mean`` and ``cross`` are those of :func:`gp_posterior_moments`, bit for bit (the same operations);
+    ``cov`` is **NaN** (not computed). For a block whose covariance nothing reads: PILCO's objective
+    ``J = Σ_t E[c(x_t)]`` needs only the mean of the reward GP's cost, whose covariance costs an ``N x N``
+    second moment per step (:meth:`sb3_pilco.models.RewardModel.cost_block`). Shapes as
+    :func:`gp_posterior_moments`; unchecked (for inner loops).
+    """
+    f = _first_moments(
+        mean, cov, posterior.inputs, posterior.beta, posterior.lengthscales, posterior.signal_var
+    )
+    n_out = f.out_mean.shape[-1]
+    not_computed = f.out_mean.new_full(f.out_mean.shape + (n_out,), float("nan"))
+    return GaussianMoments(f.out_mean + posterior.mean_const, not_computed, f.cross)

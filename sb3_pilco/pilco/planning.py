@@ -37,6 +37,7 @@ __all__ = [
     "PolicyOptimisation",
     "cost_block",
     "cost_over_horizon",
+    "objective_cost_block",
     "optimise_policy",
     "planning_problem",
     "predict_trajectory",
@@ -69,6 +70,19 @@ def cost_block(algo: PILCO) -> CostBlock:
     if isinstance(algo.cost, str):
         return saturating_cost(algo.observation_space.shape[0], algo.cost_kwargs)  # type: ignore[index]
     return algo.cost
+
+
+def objective_cost_block(algo: PILCO) -> CostBlock | None:
+    """The cost block of the objective when it can skip :func:`cost_block`'s covariances, else None.
+
+    ``J = Σ_t E[c(x_t)]`` reads only the means. For the reward GP the covariance is an ``N x N`` second
+    moment per step, the cost block's whole price; its mean-only block gives the same means bit for bit.
+    The saturating cost's covariance is cheap, and a user's block is kept as it is.
+    """
+    if not algo.uses_reward_model:
+        return None
+    assert algo.reward_model is not None, "the reward model is fitted before planning"
+    return algo.reward_model.cost_block(mean_only=True)
 
 
 def real_cost(algo: PILCO, data: TransitionDataset) -> np.ndarray:
@@ -118,6 +132,9 @@ class PlanningProblem:
     :param angle_indices: angle entries of the state (trig-augmented GP inputs).
     :param weights: ``(K,)`` the components' weights (summing to 1), or None for one start Gaussian; then
         ``J = Σ_k w_k J_k``, the K rollouts batched through the same blocks.
+    :param objective_cost: the cost block of :meth:`objective`, which reads only the expected costs: one that
+        gives ``cost``'s means bit for bit without computing its covariance (the reward GP's
+        ``cost_block(mean_only=True)``), or None: ``cost``. :meth:`trajectory` always uses ``cost``.
     """
 
     mean0: torch.Tensor
@@ -127,10 +144,15 @@ class PlanningProblem:
     horizon: int
     angle_indices: Sequence[int] = ()
     weights: torch.Tensor | None = None
+    objective_cost: CostBlock | None = None
 
     def objective(self, policy: object, *, gradient_checkpointing: bool = False) -> torch.Tensor:
-        """``J``, a scalar: the trajectory's total, or the weighted mean of the components' totals."""
-        total = self.trajectory(policy, gradient_checkpointing=gradient_checkpointing).total
+        """``J``, a scalar: the trajectory's total, or the weighted mean of the components' totals.
+
+        The rollout uses :attr:`objective_cost` when there is one: its cost variances are not computed.
+        """
+        cost = self.cost if self.objective_cost is None else self.objective_cost
+        total = self._rollout(policy, cost, gradient_checkpointing).total
         return total if self.weights is None else (self.weights * total).sum()
 
     def cost_moments(self, traj: Trajectory) -> tuple[torch.Tensor, torch.Tensor]:
@@ -147,12 +169,15 @@ class PlanningProblem:
 
     def trajectory(self, policy: object, *, gradient_checkpointing: bool = False) -> Trajectory:
         """Moment-matched prediction of ``policy`` over the horizon (:func:`sb3_pilco.trajectory.rollout`)."""
+        return self._rollout(policy, self.cost, gradient_checkpointing)
+
+    def _rollout(self, policy: object, cost: CostBlock, gradient_checkpointing: bool) -> Trajectory:
         return rollout(
             self.mean0,
             self.cov0,
             policy=policy,
             dynamics=self.dynamics,
-            cost=self.cost,
+            cost=cost,
             horizon=self.horizon,
             checkpoint=gradient_checkpointing,
             angle_indices=self.angle_indices,
@@ -175,6 +200,7 @@ def planning_problem(algo: PILCO, horizon: int, start: StartDistribution | None 
         dynamics=algo.dynamics.posterior(),
         cost=cost_block(algo),
         horizon=int(horizon),
+        objective_cost=objective_cost_block(algo),
         angle_indices=tuple(algo.angle_indices),
         weights=None if mixture is None else torch.as_tensor(mixture.weights, dtype=DTYPE),
     )

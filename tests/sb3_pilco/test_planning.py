@@ -72,6 +72,39 @@ def test_reward_cost_block_equals_cost_moments(fitted):
     assert not torch.allclose(block.mean, shifted.mean, rtol=1e-7, atol=1e-10)  # the tolerance can fail
 
 
+@pytest.mark.parametrize("fitted", ["reward_model"], indirect=True)
+def test_the_mean_only_cost_block_gives_the_same_means_bit_for_bit(fitted):
+    gen = torch.Generator().manual_seed(3)
+    dim = fitted.observation_space.shape[0]
+    mean = torch.randn(4, dim, dtype=torch.float64, generator=gen)
+    root = 0.2 * torch.randn(4, dim, dim, dtype=torch.float64, generator=gen)
+    cov = root @ root.mT
+    full = fitted.reward_model.cost_block()(mean, cov)
+    only = fitted.reward_model.cost_block(mean_only=True)(mean, cov)
+    assert torch.equal(only.mean, full.mean) and torch.equal(only.cross, full.cross)
+    assert only.cov.shape == full.cov.shape and bool(only.cov.isnan().all())  # not computed, and says so
+
+
+def test_the_objective_is_the_trajectory_total_bit_for_bit_with_its_gradient(fitted):
+    """J through the objective's cost block (mean only for the reward GP) equals the full rollout's total."""
+    problem = planning.planning_problem(fitted, 5)
+    assert (problem.objective_cost is not None) == (fitted.cost == "reward_model")
+    params = [p for p in fitted.policy.parameters() if p.requires_grad]
+
+    def value_and_grad(compute):
+        for p in params:
+            p.grad = None
+        value = compute()
+        value.backward()
+        return value.detach().clone(), [p.grad.clone() for p in params]
+
+    j, grads = value_and_grad(lambda: problem.objective(fitted.policy))
+    total, total_grads = value_and_grad(lambda: problem.trajectory(fitted.policy).total)
+    assert torch.equal(j, total)
+    for g, h in zip(grads, total_grads, strict=True):
+        assert torch.equal(g, h)
+
+
 def test_optimise_policy_lowers_j_and_reports_every_evaluation(fitted):
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
     try:
@@ -190,11 +223,11 @@ def test_a_policy_without_a_finite_j_is_flown_without_a_prediction(fitted, monke
     controller is flown, its prediction is NaN with a warning, and ``learn()`` is not ended by the error."""
     from sb3_pilco.common.warnings import PILCONumericalError, PILCONumericalWarning
 
-    def failing(self, policy, *, gradient_checkpointing=False):
+    def failing(self, policy, cost, gradient_checkpointing):
         raise PILCONumericalError("Cholesky of B failed (injected)")
 
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
-    monkeypatch.setattr(planning.PlanningProblem, "trajectory", failing)
+    monkeypatch.setattr(planning.PlanningProblem, "_rollout", failing)  # J and the prediction both fail
     try:
         with torch.no_grad():
             fitted.policy.controller.controller.weight.fill_(5.0)
@@ -219,15 +252,15 @@ def test_a_policy_without_a_finite_j_is_replaced_by_a_fresh_controller(fitted, m
     whose perturbations fail too, the optimisation starts again from a freshly initialised controller."""
     from sb3_pilco.common.warnings import PILCONumericalError, PILCONumericalWarning
 
-    real = planning.PlanningProblem.trajectory
+    real = planning.PlanningProblem._rollout
 
-    def fails_for_large_gains(self, policy, *, gradient_checkpointing=False):
+    def fails_for_large_gains(self, policy, cost, gradient_checkpointing):
         if max(float(p.detach().abs().max()) for p in policy.parameters()) > 2.0:
             raise PILCONumericalError("Cholesky of B failed (injected)")
-        return real(self, policy, gradient_checkpointing=gradient_checkpointing)
+        return real(self, policy, cost, gradient_checkpointing)
 
     saved = {k: v.clone() for k, v in fitted.policy.state_dict().items()}
-    monkeypatch.setattr(planning.PlanningProblem, "trajectory", fails_for_large_gains)
+    monkeypatch.setattr(planning.PlanningProblem, "_rollout", fails_for_large_gains)
     try:
         with torch.no_grad():
             fitted.policy.controller.controller.weight.fill_(5.0)

@@ -242,14 +242,14 @@ def _checkpointing_of_the_optimisation(monkeypatch, **settings) -> tuple[PILCO, 
     from sb3_pilco.pilco import planning
 
     seen: set[bool] = set()
-    original = planning.PlanningProblem.trajectory
+    original = planning.PlanningProblem._rollout
 
-    def trajectory(self, policy, *, gradient_checkpointing=False):
+    def rollout(self, policy, cost, gradient_checkpointing):
         if torch.is_grad_enabled():
             seen.add(gradient_checkpointing)
-        return original(self, policy, gradient_checkpointing=gradient_checkpointing)
+        return original(self, policy, cost, gradient_checkpointing)
 
-    monkeypatch.setattr(planning.PlanningProblem, "trajectory", trajectory)
+    monkeypatch.setattr(planning.PlanningProblem, "_rollout", rollout)
     model = PILCO("LinearPolicy", pendulum(), **tiny_pilco(**settings)).learn(total_timesteps=21)
     return model, seen
 
