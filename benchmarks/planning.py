@@ -17,8 +17,11 @@ Per case (trial ``k``, horizon ``H``, threads ``T``), in a subprocess of its own
 ``learn()`` sets them (the fused kernel on ``T`` workers, torch on one thread: ``numerics.learning_threads``):
 
 * ``setup_s``: forming the problem (the posteriors, the start distribution), once per optimisation;
-* ``J_s``: one rollout under ``torch.no_grad()``; ``J_grad_s``: one rollout with autograd and ``backward()``;
-  medians over ``--repeats``;
+* ``J_s``: one evaluation of the objective (``PlanningProblem.objective``) under ``torch.no_grad()``;
+  ``J_grad_s``: one with autograd and ``backward()``; medians over ``--repeats``;
+* ``J_grad_full_cost_s``: the same ``J + ∇J`` through the full cost block (the trajectory's, whose reward-GP
+  cost also computes its variance, as the objective did before 10e4464), timed in turn with ``J_grad_s``
+  (one of each per repeat), and ``objective_over_full_cost`` their ratio;
 * ``kernel_J_grad_s``: ``benchmarks/moment_matching.py``'s case of the same size (N or M, H, T), in the same
   process, so that ``loop_over_kernel = J_grad_s / kernel_J_grad_s`` compares like with like;
 * ``profile_s``: the forward pass split into the controller, the dynamics moment matching and the reward cost
@@ -148,6 +151,17 @@ def median_time(fn: Any, repeats: int) -> float:
     return statistics.median(times)
 
 
+def alternating_times(first: Any, second: Any, repeats: int) -> tuple[float, float]:
+    """Median seconds of ``first`` and of ``second``, called in turn ``repeats`` times each."""
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeats):
+        for fn, out in zip((first, second), times, strict=True):
+            start = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - start)
+    return statistics.median(times[0]), statistics.median(times[1])
+
+
 def run_case(case: dict[str, Any]) -> dict[str, Any]:
     """Time one case in this process (the subprocess), with ``threads`` T as ``learn()`` sets them.
 
@@ -182,14 +196,22 @@ def _run_case(case: dict[str, Any]) -> dict[str, Any]:
         policy.zero_grad()
         problem.objective(policy, gradient_checkpointing=algo.gradient_checkpointing).backward()
 
+    def value_and_grad_full_cost() -> None:
+        policy.zero_grad()
+        problem.trajectory(policy, gradient_checkpointing=algo.gradient_checkpointing).total.backward()
+
     value()  # warm-ups, as the kernel benchmark's case has them
     value_and_grad()
+    value_and_grad_full_cost()
+    objective_s, full_cost_s = alternating_times(value_and_grad, value_and_grad_full_cost, case["repeats"])
     out: dict[str, Any] = {
         **{k: case[k] for k in ("trial", "H", "threads")},
         **problem_size(algo),
         "setup_s": setup_s,
         "J_s": median_time(value, case["repeats"]),
-        "J_grad_s": median_time(value_and_grad, case["repeats"]),
+        "J_grad_s": objective_s,
+        "J_grad_full_cost_s": full_cost_s,
+        "objective_over_full_cost": objective_s / full_cost_s,
         "profile_s": profile(problem, policy, algo.gradient_checkpointing),
     }
     size = out["sparse_M"] or out["N"]

@@ -39,8 +39,9 @@ def test_run_case_times_the_loop_and_its_kernel(run):
     case = {"checkpoints": str(folder), "trial": 3, "H": 3, "threads": 1, "repeats": 1, "optimise": True}
     record = bench.run_case({**case, "cold": True})
     assert record["N"] > 0 and record["sparse_M"] is None
-    for key in ("setup_s", "J_s", "J_grad_s", "kernel_J_s", "kernel_J_grad_s"):
+    for key in ("setup_s", "J_s", "J_grad_s", "J_grad_full_cost_s", "kernel_J_s", "kernel_J_grad_s"):
         assert record[key] > 0, key
+    assert record["objective_over_full_cost"] == record["J_grad_s"] / record["J_grad_full_cost_s"]
     assert set(record["profile_s"]) == {"controller", "reward_cost", "dynamics_moment_matching", "backward"}
     assert all(v >= 0 for v in record["profile_s"].values())
     for start in ("warm", "cold"):
@@ -50,6 +51,12 @@ def test_run_case_times_the_loop_and_its_kernel(run):
     assert record["optimisations"]["cold"]["initial_J"] != pytest.approx(
         record["optimisations"]["warm"]["initial_J"]
     )
+
+
+def test_alternating_times_calls_each_in_turn():
+    calls: list[str] = []
+    first, second = bench.alternating_times(lambda: calls.append("a"), lambda: calls.append("b"), 3)
+    assert calls == ["a", "b"] * 3 and first >= 0 and second >= 0
 
 
 def test_the_first_trial_has_no_problem(run):
