@@ -156,6 +156,26 @@ def _seconds(spread: Mapping[str, Any] | None) -> str:
     )
 
 
+def _per_evaluation(doc: Mapping[str, Any]) -> str:
+    """Seconds per evaluation of J + ∇J (``policy_opt_s / policy_opt_evals``) at the plateau's first and
+    last optimised trials, with the data set's size: how the cost of one evaluation grows with N."""
+    plateau = doc["summary"].get("plateau_trial")
+    flights = [
+        f
+        for f in doc.get("flight_log", [])
+        if plateau is not None and f["trial"] >= plateau and f["rerun"] == 0 and f["policy_opt_evals"] > 0
+    ]
+    if not flights:
+        return "–"
+    ends = (flights[0], flights[-1])
+    first, last = (
+        f"{f['policy_opt_s'] / f['policy_opt_evals']:.1f} s at N = {int(f['dataset_size'])} "
+        f"(trial {int(f['trial'])})"
+        for f in ends
+    )
+    return f"{first} → {last}"
+
+
 def memory_block(doc: Mapping[str, Any]) -> str:
     """The Markdown of the memory block: RSS against the target, seconds per trial after the plateau."""
     s = doc["summary"]
@@ -173,6 +193,7 @@ def memory_block(doc: Mapping[str, Any]) -> str:
             f"| horizon at its cap ({s['max_horizon']}) from trial | {s.get('plateau_trial') or '–'} |",
             f"| policy optimisation per trial from then on | {_seconds(s.get('policy_opt_s'))} |",
             f"| model fit per trial from then on | {_seconds(s.get('model_fit_s'))} |",
+            f"| seconds per evaluation of J + ∇J from then on | {_per_evaluation(doc)} |",
             "",
             f"Commit {doc.get('commit', '?')[:7]}; settings {json.dumps(doc.get('settings', {}))}; "
             f"1-minute load {_fmt(before[0], '.1f')} before, {_fmt(after[0], '.1f')} after; CPU steal "

@@ -106,6 +106,17 @@ def memory_doc(ratio: float | None) -> dict:
         "load_avg_after": [2.1, 2, 2],
         "cpu_steal": 0.0006,
         "wall_s": 2000.0,
+        "flight_log": [
+            {
+                "trial": t,
+                "rerun": 0,
+                "policy_opt_s": 10.0 * t,
+                "policy_opt_evals": 20,
+                "dataset_size": 100 * t,
+            }
+            for t in (6, 7, 8, 9)
+        ]
+        + [{"trial": 10, "rerun": 1, "policy_opt_s": 0.0, "policy_opt_evals": 0, "dataset_size": 900}],
         "summary": {
             "trials": 30,
             "reference_trial": 10,
@@ -134,6 +145,12 @@ def test_the_memory_block_says_whether_the_target_is_met(ratio, verdict):
         "over 3 trials |" in lines
     )
     assert "| model fit per trial from then on | not reached |" in lines
+    # from the plateau (trial 7) on, first flights only: trial 7 and trial 9
+    evaluation = (
+        "| seconds per evaluation of J + ∇J from then on | 3.5 s at N = 700 (trial 7) → 4.5 s at N = 900 "
+        "(trial 9) |"
+    )
+    assert evaluation in lines
     assert lines[-1].startswith(
         'Commit b3b941b; settings {"mdp": 0, "n_threads": 1}; 1-minute load 0.8 before, 2.1 after'
     )
