@@ -55,13 +55,19 @@ def test_the_problem_does_not_depend_on_the_policy(fitted):
     assert after_kept != pytest.approx(before, rel=1e-6)  # the perturbation changed J: the test can fail
 
 
+def random_gaussians(
+    n: int, dim: int, *, seed: int, scale: float, floor: float = 0.0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``n`` seeded Gaussian states: means ``(n, dim)``, PSD covariances ``(n, dim, dim)`` + ``floor·I``."""
+    gen = torch.Generator().manual_seed(seed)
+    mean = torch.randn(n, dim, dtype=torch.float64, generator=gen)
+    root = scale * torch.randn(n, dim, dim, dtype=torch.float64, generator=gen)
+    return mean, root @ root.mT + floor * torch.eye(dim, dtype=torch.float64)
+
+
 @pytest.mark.parametrize("fitted", ["reward_model"], indirect=True)
 def test_reward_cost_block_equals_cost_moments(fitted):
-    gen = torch.Generator().manual_seed(0)
-    dim = fitted.observation_space.shape[0]
-    mean = torch.randn(5, dim, dtype=torch.float64, generator=gen)
-    root = 0.1 * torch.randn(5, dim, dim, dtype=torch.float64, generator=gen)
-    cov = root @ root.mT + 1e-3 * torch.eye(dim, dtype=torch.float64)
+    mean, cov = random_gaussians(5, fitted.observation_space.shape[0], seed=0, scale=0.1, floor=1e-3)
     block = fitted.reward_model.cost_block()(mean, cov)
     # the moments from a posterior computed afresh (not the cache that the block read); the two posteriors
     # come from separate Cholesky factorisations, and the variance E[c²] − E[c]² loses digits to cancellation
@@ -74,11 +80,7 @@ def test_reward_cost_block_equals_cost_moments(fitted):
 
 @pytest.mark.parametrize("fitted", ["reward_model"], indirect=True)
 def test_the_mean_only_cost_block_gives_the_same_means_bit_for_bit(fitted):
-    gen = torch.Generator().manual_seed(3)
-    dim = fitted.observation_space.shape[0]
-    mean = torch.randn(4, dim, dtype=torch.float64, generator=gen)
-    root = 0.2 * torch.randn(4, dim, dim, dtype=torch.float64, generator=gen)
-    cov = root @ root.mT
+    mean, cov = random_gaussians(4, fitted.observation_space.shape[0], seed=3, scale=0.2)
     full = fitted.reward_model.cost_block()(mean, cov)
     only = fitted.reward_model.cost_block(mean_only=True)(mean, cov)
     assert torch.equal(only.mean, full.mean) and torch.equal(only.cross, full.cross)
