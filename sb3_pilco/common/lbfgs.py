@@ -32,14 +32,22 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import torch
 
 from sb3_pilco.common.warnings import PILCONumericalError
 
-__all__ = ["GuardedLBFGS", "LBFGSRun", "NonFiniteObjective", "failure_cause", "stall_point", "stall_reached"]
+__all__ = [
+    "GuardedLBFGS",
+    "LBFGSRun",
+    "NonFiniteObjective",
+    "failure_cause",
+    "listed_causes",
+    "stall_point",
+    "stall_reached",
+]
 
 
 class _Stalled(Exception):
@@ -248,10 +256,15 @@ def failure_cause(err: BaseException) -> str:
     one raised for a NaN/inf value or gradient is itself the cause. Long messages are cut to 200 characters.
     """
     cause = err.__cause__ if isinstance(err, NonFiniteObjective) and err.__cause__ is not None else err
-    text = str(cause).strip().splitlines()[0] if str(cause).strip() else ""
+    text = next(iter(str(cause).strip().splitlines()), "")
     if len(text) > 200:
         text = text[:197] + "..."
     return f"{type(cause).__name__}: {text}" if text else type(cause).__name__
+
+
+def listed_causes(counts: Iterable[tuple[str, int]]) -> str:
+    """``(cause, count)`` pairs as the warnings list them: ``"3x Cause; 1x Other"``."""
+    return "; ".join(f"{count}x {cause}" for cause, count in counts)
 
 
 def stall_reached(values: Sequence[float], evals: int, rtol: float) -> bool:

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from linear_operator.utils.errors import NotPSDError
 
-from sb3_pilco.common.lbfgs import GuardedLBFGS, failure_cause
+from sb3_pilco.common.lbfgs import GuardedLBFGS, failure_cause, listed_causes
 from sb3_pilco.common.numerics import DTYPE, get_settings
 from sb3_pilco.common.warnings import PILCOInputWarning, PILCONumericalError, PILCONumericalWarning
 from sb3_pilco.models._validation import safe_std
@@ -442,7 +442,7 @@ def train_gp(
 
 def fallback_message(output: int, causes: list[str]) -> str:
     """The warning for an output whose L-BFGS search failed and fell back to Adam (one cause per fall)."""
-    listed = "; ".join(f"{count}x {cause}" for cause, count in Counter(causes).most_common())
+    listed = listed_causes(Counter(causes).most_common())
     return (
         f"output {output}: the hyperparameter search stopped at a failed evaluation ({listed}); Adam went on "
         "from the best finite point, and the best penalised likelihood found is kept"

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sb3_pilco.common.lbfgs import GuardedLBFGS
+from sb3_pilco.common.lbfgs import GuardedLBFGS, listed_causes
 from sb3_pilco.common.warnings import PILCONumericalWarning
 
 __all__ = ["OptimisationResult", "backed_off_message", "minimise_lbfgs"]
@@ -174,9 +174,9 @@ def minimise_lbfgs(
 
 def backed_off_message(failed: int, attempts: int, causes: tuple[tuple[str, int], ...]) -> str:
     """The warning for line-search points that failed and were backed off from (module notes)."""
-    listed = "; ".join(f"{count}x {cause}" for cause, count in causes)
     return (
-        f"policy optimisation: {failed} of {attempts} evaluations of J failed ({listed}); each was a trial "
-        "point of the line search, which backtracked to a shorter step, so the result is the best finite J "
-        "found. Frequent failures mean that long steps take the predicted states far from the data"
+        f"policy optimisation: {failed} of {attempts} evaluations of J failed ({listed_causes(causes)}); "
+        "each was a trial point of the line search, which backtracked to a shorter step, so the result is "
+        "the best finite J found. Frequent failures mean that long steps take the predicted states far from "
+        "the data"
     )
